@@ -1,0 +1,118 @@
+"""The backbone contract: a loaded VLM plus the few entry points the policy calls, whatever its family."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+from transformers import DynamicCache, PreTrainedModel, ProcessorMixin
+from transformers.cache_utils import Cache
+
+SUPPORTED_FAMILIES = ("llava_next_video", "llava_onevision")
+
+
+@dataclass
+class Backbone:
+    """A loaded VLM plus the handful of entry points the policy needs (family-independent).
+
+    Keep `model` the bare VLM: PEFT injects LoRA in place, so these entry points see the adapters.
+    """
+
+    model: PreTrainedModel
+    processor: ProcessorMixin
+    pretrained_vision: bool  # vision tower + projector carry pretrained weights: the policy freezes them
+    weights_reproducible: bool  # False: the name cannot rebuild the weights, checkpoints must store them all
+
+    @property
+    def model_type(self) -> str:
+        return self.model.config.model_type
+
+    @property
+    def hidden_size(self) -> int:
+        return self.model.config.text_config.hidden_size
+
+    @property
+    def video_token_id(self) -> int:
+        return self.model.config.video_token_id
+
+    @property
+    def image_token_id(self) -> int | None:
+        return getattr(self.model.config, "image_token_id", None)
+
+    @property
+    def language_model(self) -> nn.Module:
+        """The module LoRA targets (a decoder-only transformer without its head)."""
+        return self.model.model.language_model
+
+    @property
+    def vision_modules(self) -> list[nn.Module]:
+        """Vision tower, projector and (LLaVA-NeXT-Video) resampler: what the policy freezes or trains."""
+        inner = self.model.model
+        names = ("vision_tower", "multi_modal_projector", "vision_resampler")
+        return [getattr(inner, name) for name in names if hasattr(inner, name)]
+
+    @property
+    def vision_parameters(self) -> list[nn.Parameter]:
+        """Those of `vision_modules` plus `image_newline`, which sits beside the LLM."""
+        params = [p for module in self.vision_modules for p in module.parameters()]
+        newline = getattr(self.model.model, "image_newline", None)
+        return params if newline is None else [*params, newline]
+
+    @property
+    def tokens_per_frame(self) -> int:
+        vision = self.model.config.vision_config
+        side = vision.image_size // vision.patch_size
+        if self.model_type == "llava_onevision":
+            return math.ceil(side / 2) ** 2  # bilinear resize of the patch grid to half size, rounded up
+        return (side // self.model.config.spatial_pool_stride) ** 2
+
+    def video_tokens(self, num_frames: int) -> int:
+        """How many `<video>` tokens the processor inserts (and `video_embeds` yields) for one clip."""
+        newline = 1 if self.model_type == "llava_onevision" else 0  # OneVision ends a clip with image_newline
+        return num_frames * self.tokens_per_frame + newline
+
+    def expand_video_tokens(self, text: str, num_frames: int) -> str:
+        """Repeat each `<video>` as the processor does, for callers that tokenize text and frames apart."""
+        token = self.processor.video_token
+        return text.replace(token, token * self.video_tokens(num_frames))
+
+    def embed(self, input_ids: torch.LongTensor) -> torch.Tensor:
+        return self.model.get_input_embeddings()(input_ids)
+
+    def video_embeds(self, pixel_values_videos: torch.Tensor) -> torch.Tensor:
+        """(B, frames, C, H, W) -> (B, video_tokens(frames), D): projected, pooled, in sequence order."""
+        config = self.model.config
+        features = self.model.get_video_features(
+            pixel_values_videos,
+            vision_feature_layer=config.vision_feature_layer,
+            vision_feature_select_strategy=config.vision_feature_select_strategy,
+        ).pooler_output
+        if self.model_type == "llava_onevision":  # already (B, frames * n, D)
+            newline = self.model.model.image_newline.to(features).expand(features.shape[0], 1, -1)
+            return torch.cat((features, newline), dim=1)
+        return torch.stack(features).flatten(1, 2)  # per-clip (frames, n, D)
+
+    def decode(
+        self,
+        inputs_embeds: torch.Tensor,
+        attention_mask: torch.Tensor,
+        position_ids: torch.LongTensor,
+        past_key_values: Cache | None = None,
+        use_cache: bool = False,
+    ) -> tuple[torch.Tensor, Cache | None]:
+        """Run the language model alone: the policy merges video and point embeddings itself."""
+        if use_cache and past_key_values is None:
+            past_key_values = DynamicCache(config=self.model.config.text_config)
+        out = self.language_model(
+            inputs_embeds=inputs_embeds,
+            attention_mask=attention_mask,
+            position_ids=position_ids,
+            past_key_values=past_key_values,
+            use_cache=use_cache,
+        )
+        return out.last_hidden_state, out.past_key_values if use_cache else None
+
+    def logits(self, hidden: torch.Tensor) -> torch.Tensor:
+        return self.model.lm_head(hidden)

@@ -1,0 +1,221 @@
+"""AutoTraces policy configuration (the `autotraces` policy type of lerobot-train)."""
+
+import logging
+from dataclasses import dataclass, field
+
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.configs.types import FeatureType, NormalizationMode
+
+from .optim import AutoTracesAdamWConfig, CosineWithWarmupRatioSchedulerConfig
+
+logger = logging.getLogger(__name__)
+
+STATE_KEY = "observation.state"
+ACTION_KEY = "action"
+DEFAULT_IMAGE_KEY = "observation.images.front"
+TRAJECTORY_MODES = ("point", "text", "fixed")
+DEFAULT_TASK = "Navigate to the goal while respecting the people around you."
+
+
+@PreTrainedConfig.register_subclass("autotraces")
+@dataclass
+class AutoTracesConfig(PreTrainedConfig):
+    """AutoTraces: a VLM that reads history and goal as `<point>` tokens and writes future ones."""
+
+    # Backbone: a hub id or local directory of a LLaVA-NeXT-Video / LLaVA-OneVision checkpoint, or
+    # `tiny` (random test model built in-process) or `smollm2` (embedded offline SmolLM2-135M default).
+    backbone: str = "smollm2"
+    # Hub revision of the backbone (commit, branch or tag).
+    backbone_revision: str | None = None
+    # Allow custom modelling code shipped with a hub backbone (never needed for the supported families).
+    trust_remote_code: bool = False
+    # Training stage: 1 = chain-of-thought rationale text, 2 = trajectory.
+    stage: int = 2
+    # How trajectories are written: `point` tokens (AutoTraces), `text` coordinates (LLaVA-Video
+    # baseline) or `fixed` one-pass placeholders (UrbanGPT-style ablation).
+    trajectory_mode: str = "point"
+
+    # Number of past waypoints L in `observation.state` (the goal follows them).
+    history_length: int = 8
+    # Longest horizon T the policy is trained and asked for.
+    max_horizon: int = 20
+    # Range [min, max] from which the training horizon T is drawn per sample (paper: 5..10).
+    train_horizon_range: tuple[int, int] = (5, 10)
+    # Horizon asked for by `select_action` / `predict_action_chunk` when the caller names none.
+    inference_horizon: int = 10
+    # Video frames fed to the VLM, ending at the current frame.
+    video_frames: int = 9
+    # Dataset frames between two video frames.
+    video_frame_stride: int = 1
+    # Camera feature used as the video; None picks `observation.images.front` or the first camera.
+    image_key: str | None = None
+    # Frame rate of the training dataset (one waypoint per frame); filled from the dataset's metadata.
+    dataset_fps: float | None = None
+    # Task text used when a sample carries none.
+    default_task: str = DEFAULT_TASK
+    # Decimals of coordinates written as text (`text` mode).
+    text_decimals: int = 2
+
+    # LoRA rank and alpha on the language model (paper: r = alpha = 32).
+    lora_r: int = 32
+    lora_alpha: int = 32
+    # LoRA dropout.
+    lora_dropout: float = 0.05
+    # Regex of the language-model linear layers that get LoRA (the vision tower never does).
+    lora_target_modules: str = (
+        r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
+    )
+    # Freeze the vision tower and projector; None = freeze only when they are pretrained.
+    freeze_vision: bool | None = None
+    # Train the language-model output head (the paper's "text head").
+    train_text_head: bool = True
+    # Recompute activations in backward to save memory.
+    gradient_checkpointing: bool = False
+
+    # Sinusoidal frequencies per coordinate in the PointEncoder.
+    point_num_frequencies: int = 32
+    # Longest wavelength of the sinusoidal encoding, in metres.
+    point_max_wavelength: float = 200.0
+    # Hidden width of the PointEncoder MLP.
+    point_encoder_hidden: int = 1024
+    # Hidden width of the PointHead MLP.
+    point_head_hidden: int = 1024
+
+    # Weight of the cross-entropy on answer tokens (structure, length, end of sequence).
+    text_loss_weight: float = 1.0
+    # Weight of the L1 loss on decoded waypoints (paper eq. 4).
+    point_loss_weight: float = 1.0
+    # Skip stage-1 samples without a rationale instead of raising.
+    skip_missing_rationale: bool = False
+    # Language-annotation style that holds the chain-of-thought rationale.
+    rationale_style: str = "cot"
+    # Cap on generated tokens; None = enough for `max_horizon` in the current mode.
+    max_new_tokens: int | None = None
+    # Cap on generated rationale tokens (stage 1 text generation).
+    max_rationale_tokens: int = 256
+
+    # Parameter dtype of the backbone: float32, bfloat16 or float16 (non-float32 turns on mixed precision).
+    dtype: str = "float32"
+    # Load the backbone in 4 bit (QLoRA; needs bitsandbytes and CUDA).
+    load_in_4bit: bool = False
+    # Attention implementation passed to transformers (None = its default).
+    attn_implementation: str | None = None
+
+    # Peak learning rate; None = the paper's per stage (2e-5 stage 1, 2e-4 stage 2).
+    optimizer_lr: float | None = None
+    # AdamW weight decay.
+    optimizer_weight_decay: float = 0.0
+    # Gradient clipping norm.
+    optimizer_grad_clip_norm: float = 1.0
+    # Use 8-bit AdamW when bitsandbytes and CUDA are available.
+    optimizer_use_8bit: bool = True
+    # Share of steps spent warming up before the cosine decay (paper: 1 %).
+    scheduler_warmup_ratio: float = 0.01
+
+    normalization_mapping: dict[str, NormalizationMode] = field(
+        default_factory=lambda: {
+            "VISUAL": NormalizationMode.IDENTITY,
+            "STATE": NormalizationMode.IDENTITY,
+            "ACTION": NormalizationMode.IDENTITY,
+        }
+    )
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.stage not in (1, 2):
+            raise ValueError(f"stage must be 1 (rationale) or 2 (trajectory), got {self.stage}.")
+        if self.trajectory_mode not in TRAJECTORY_MODES:
+            raise ValueError(
+                f"trajectory_mode must be one of {TRAJECTORY_MODES}, got {self.trajectory_mode!r}."
+            )
+        low, high = self.train_horizon_range
+        if not 1 <= low <= high <= self.max_horizon:
+            raise ValueError(
+                f"train_horizon_range {self.train_horizon_range} must satisfy 1 <= min <= max <= "
+                f"max_horizon ({self.max_horizon})."
+            )
+        if not 1 <= self.inference_horizon <= self.max_horizon:
+            raise ValueError(f"inference_horizon must be in [1, {self.max_horizon}].")
+        if self.dtype not in ("float32", "bfloat16", "float16"):
+            raise ValueError(f"dtype must be float32, bfloat16 or float16, got {self.dtype!r}.")
+        if self.video_frames < 1 or self.video_frame_stride < 1:
+            raise ValueError("video_frames and video_frame_stride must be >= 1.")
+
+    @property
+    def learning_rate(self) -> float:
+        """The paper's learning rate for the current stage unless one is given."""
+        if self.optimizer_lr is not None:
+            return self.optimizer_lr
+        return 2e-5 if self.stage == 1 else 2e-4
+
+    @property
+    def state_dim(self) -> int:
+        """`observation.state` holds L past waypoints then the goal, (x, y) each."""
+        return 2 * self.history_length + 2
+
+    @property
+    def video_key(self) -> str:
+        """The camera feature used as the VLM's video."""
+        if self.image_key:
+            return self.image_key
+        cameras = [k for k, ft in self.input_features.items() if ft.type is FeatureType.VISUAL]
+        if DEFAULT_IMAGE_KEY in cameras or not cameras:
+            return DEFAULT_IMAGE_KEY
+        return cameras[0]
+
+    def validate_features(self) -> None:
+        """Check the dataset contract (DESIGN.md) and name the first key that breaks it."""
+        if self.video_key not in self.input_features:
+            raise ValueError(
+                f"AutoTraces needs the camera feature '{self.video_key}' (dataset contract); the dataset "
+                f"has {sorted(self.input_features)}. Set --policy.image_key to another camera."
+            )
+        state = self.input_features.get(STATE_KEY)
+        if state is None:
+            raise ValueError(
+                f"AutoTraces needs '{STATE_KEY}' (past waypoints then goal, in the robot frame); the dataset "
+                f"has {sorted(self.input_features)}."
+            )
+        if len(state.shape) != 1 or state.shape[0] < 4 or state.shape[0] % 2:
+            raise ValueError(
+                f"'{STATE_KEY}' must have shape (2L+2,) for L past waypoints and a goal; got {state.shape}."
+            )
+        if state.shape[0] != self.state_dim:
+            logger.warning(
+                "'%s' has %d values: using history_length=%d instead of %d.",
+                STATE_KEY,
+                state.shape[0],
+                state.shape[0] // 2 - 1,
+                self.history_length,
+            )
+            self.history_length = state.shape[0] // 2 - 1
+        action = self.output_features.get(ACTION_KEY)
+        if action is None:
+            raise ValueError(
+                f"AutoTraces needs '{ACTION_KEY}' = (dx, dy, dyaw) per step; the dataset has none."
+            )
+        if tuple(action.shape) != (3,):
+            raise ValueError(f"'{ACTION_KEY}' must have shape (3,) = (dx, dy, dyaw); got {action.shape}.")
+
+    def get_optimizer_preset(self) -> AutoTracesAdamWConfig:
+        return AutoTracesAdamWConfig(
+            lr=self.learning_rate,
+            weight_decay=self.optimizer_weight_decay,
+            grad_clip_norm=self.optimizer_grad_clip_norm,
+            use_8bit=self.optimizer_use_8bit,
+        )
+
+    def get_scheduler_preset(self) -> CosineWithWarmupRatioSchedulerConfig:
+        return CosineWithWarmupRatioSchedulerConfig(warmup_ratio=self.scheduler_warmup_ratio)
+
+    @property
+    def observation_delta_indices(self) -> list[int]:
+        return [-(self.video_frames - 1 - i) * self.video_frame_stride for i in range(self.video_frames)]
+
+    @property
+    def action_delta_indices(self) -> list[int]:
+        return list(range(self.max_horizon))
+
+    @property
+    def reward_delta_indices(self) -> None:
+        return None

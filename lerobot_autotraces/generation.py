@@ -1,0 +1,105 @@
+"""Greedy KV-cached decoding in which every generated `<point>` feeds PointEncoder(PointHead(h)) back."""
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+
+from .tokenization import TrajectoryTokenIds
+
+
+@dataclass
+class GeneratedSequences:
+    """Raw decoding result: per-sample token ids and the waypoint decoded at each `<point>`."""
+
+    tokens: list[list[int]]
+    points: list[list[Tensor]]
+    # Whether the sample stopped on end-of-sequence (not on the length cap).
+    stopped: list[bool]
+
+
+@dataclass
+class TrajectoryPrediction:
+    """What the policy predicted for a batch."""
+
+    # (B, T_max, 2) waypoints in the robot frame at t; sample i is valid up to horizons[i].
+    waypoints: Tensor
+    horizons: Tensor
+    # Exactly T points in a well-formed answer that ended on end-of-sequence.
+    executed: Tensor
+    # Tokens generated per response, end-of-sequence included.
+    num_tokens: Tensor
+    texts: list[str] | None = None
+
+
+@torch.no_grad()
+def generate(
+    *,
+    decode: Callable,
+    logits: Callable[[Tensor], Tensor],
+    embed: Callable[[Tensor], Tensor],
+    point_encoder: Callable[[Tensor], Tensor],
+    point_head: Callable[[Tensor], Tensor],
+    inputs_embeds: Tensor,
+    attention_mask: Tensor,
+    token_ids: TrajectoryTokenIds,
+    eos_token_id: int,
+    banned_token_ids: list[int],
+    max_new_tokens: int,
+    allow_points: bool = True,
+) -> GeneratedSequences:
+    """Prefill once on a left-padded batch, then one cached step per token until EOS or the cap."""
+    batch_size = inputs_embeds.shape[0]
+    device = inputs_embeds.device
+    position_ids = (attention_mask.cumsum(-1) - 1).clamp(min=0)
+    hidden, cache = decode(inputs_embeds, attention_mask, position_ids, past_key_values=None, use_cache=True)
+    last_hidden = hidden[:, -1]
+    next_position = position_ids[:, -1:] + 1
+    banned = list(banned_token_ids) + ([] if allow_points else token_ids.as_list())
+
+    tokens: list[list[int]] = [[] for _ in range(batch_size)]
+    points: list[list[Tensor]] = [[] for _ in range(batch_size)]
+    finished = torch.zeros(batch_size, dtype=torch.bool, device=device)
+    for _ in range(max_new_tokens):
+        step_logits = logits(last_hidden).float()
+        if banned:
+            step_logits[:, banned] = float("-inf")
+        next_token = step_logits.argmax(dim=-1)
+        is_point = (next_token == token_ids.point) & ~finished
+        xy = point_head(last_hidden) if bool(is_point.any()) else None
+        for i in torch.nonzero(~finished).flatten().tolist():
+            tokens[i].append(int(next_token[i]))
+            if is_point[i]:
+                points[i].append(xy[i].float().cpu())
+        finished |= next_token == eos_token_id
+        if bool(finished.all()):
+            break
+        step_embeds = embed(next_token[:, None])
+        if xy is not None:
+            step_embeds = torch.where(
+                is_point[:, None, None], point_encoder(xy)[:, None].to(step_embeds), step_embeds
+            )
+        attention_mask = torch.cat([attention_mask, attention_mask.new_ones(batch_size, 1)], dim=1)
+        hidden, cache = decode(
+            step_embeds, attention_mask, next_position, past_key_values=cache, use_cache=True
+        )
+        last_hidden = hidden[:, -1]
+        next_position = next_position + 1
+    stopped = [bool(seq) and seq[-1] == eos_token_id for seq in tokens]
+    return GeneratedSequences(tokens=tokens, points=points, stopped=stopped)
+
+
+def hold_last(points: list[Tensor], horizon: int) -> Tensor:
+    """Exactly `horizon` waypoints: truncate, or repeat the last one (the origin when there is none)."""
+    out = torch.zeros(horizon, 2)
+    kept = points[:horizon]
+    if kept:
+        out[: len(kept)] = torch.stack(kept)
+        out[len(kept) :] = out[len(kept) - 1]
+    return out
+
+
+def point_answer_executed(tokens: list[int], horizon: int, token_ids: TrajectoryTokenIds, eos: int) -> bool:
+    """Well formed means exactly `<point_start> <point>*T <point_end> EOS`."""
+    return tokens == [token_ids.start] + [token_ids.point] * horizon + [token_ids.end, eos]

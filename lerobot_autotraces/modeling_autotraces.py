@@ -1,0 +1,352 @@
+"""AutoTraces policy: a transformers VLM with `<point>` tokens, LoRA, PointEncoder and PointHead."""
+
+import logging
+from collections import deque
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from lerobot.policies.pretrained import PreTrainedPolicy
+from peft import LoraConfig, get_peft_model
+from safetensors.torch import load_file, save_file
+from torch import Tensor, nn
+
+from .backbones import load_backbone
+from .configuration_autotraces import AutoTracesConfig
+from .dataset_contract import apply_dataset_metadata
+from .generation import TrajectoryPrediction, generate, hold_last, point_answer_executed
+from .geometry import waypoints_to_actions
+from .point_modules import PointEncoder, PointHead
+from .processor_autotraces import INDEX_KEY, RATIONALE_PREFIX, TRAJECTORY_PREFIX, VIDEO_KEY
+from .prompt import IGNORE_INDEX
+from .text_trajectory import parse_trajectory
+from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
+
+logger = logging.getLogger(__name__)
+
+WEIGHTS_FILE = "model.safetensors"
+DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+
+
+def _quantization_config(config: AutoTracesConfig):
+    if not config.load_in_4bit:
+        return None
+    if not torch.cuda.is_available():
+        raise ValueError("load_in_4bit (QLoRA) needs CUDA and bitsandbytes; this machine has no CUDA device.")
+    from transformers import BitsAndBytesConfig
+
+    return BitsAndBytesConfig(
+        load_in_4bit=True,
+        bnb_4bit_quant_type="nf4",
+        bnb_4bit_use_double_quant=True,
+        bnb_4bit_compute_dtype=DTYPES[config.dtype] if config.dtype != "float32" else torch.bfloat16,
+        llm_int8_skip_modules=["vision_tower", "multi_modal_projector", "lm_head"],
+    )
+
+
+class AutoTracesPolicy(PreTrainedPolicy):
+    """Autoregressive vision-language-trajectory policy (AutoTraces, sections 3.1-3.4)."""
+
+    config_class = AutoTracesConfig
+    name = "autotraces"
+
+    def __init__(self, config: AutoTracesConfig, dataset_stats=None, dataset_meta=None, **kwargs):
+        super().__init__(config)
+        config.validate_features()
+        apply_dataset_metadata(config, dataset_meta)
+        self.config = config
+        backbone = load_backbone(
+            config.backbone,
+            dtype=DTYPES[config.dtype],
+            quantization_config=_quantization_config(config),
+            attn_implementation=config.attn_implementation,
+            revision=config.backbone_revision,
+            trust_remote_code=config.trust_remote_code,
+        )
+        self.backbone = backbone
+        self.tokenizer = backbone.processor.tokenizer
+        self.token_ids = add_trajectory_tokens(self.tokenizer)
+        fit_embeddings_to_tokenizer(backbone.model, self.tokenizer)
+        self.vlm = self._wrap_with_lora(backbone)
+        hidden = backbone.hidden_size
+        self.point_encoder = PointEncoder(
+            hidden, config.point_encoder_hidden, config.point_num_frequencies, config.point_max_wavelength
+        )
+        self.point_head = PointHead(hidden, config.point_head_hidden)
+        # Input embedding of the `fixed` mode's placeholders (one learned query, UrbanGPT-style).
+        self.point_query = nn.Parameter(torch.zeros(hidden))
+        self.point_query.requires_grad_(config.trajectory_mode == "fixed")
+        if config.gradient_checkpointing:
+            backbone.model.gradient_checkpointing_enable(
+                gradient_checkpointing_kwargs={"use_reentrant": False}
+            )
+            backbone.model.enable_input_require_grads()
+        self.reset()
+
+    def _wrap_with_lora(self, backbone) -> nn.Module:
+        """LoRA on the language model only; new token rows and (optionally) the text head train too."""
+        model = backbone.model
+        model.requires_grad_(False)
+        freeze_vision = self.config.freeze_vision
+        if freeze_vision is None:
+            freeze_vision = backbone.pretrained_vision
+        new_rows = self.token_ids.as_list()
+        trainable_tokens = {"embed_tokens": new_rows}
+        if not self.config.train_text_head:
+            trainable_tokens["lm_head"] = new_rows
+        lora = LoraConfig(
+            r=self.config.lora_r,
+            lora_alpha=self.config.lora_alpha,
+            lora_dropout=self.config.lora_dropout,
+            target_modules=self.config.lora_target_modules,
+            trainable_token_indices=trainable_tokens,
+            modules_to_save=["lm_head"] if self.config.train_text_head else None,
+        )
+        if self.config.load_in_4bit:
+            from peft import prepare_model_for_kbit_training
+
+            model = prepare_model_for_kbit_training(model, use_gradient_checkpointing=False)
+        wrapped = get_peft_model(model, lora)
+        if not freeze_vision:
+            for param in backbone.vision_parameters:
+                param.requires_grad_(True)
+        return wrapped
+
+    # ----- inputs -------------------------------------------------------------------------------
+
+    @staticmethod
+    def _model_inputs(batch: dict, prefix: str = TRAJECTORY_PREFIX) -> dict[str, Tensor]:
+        inputs = {k[len(prefix) :]: v for k, v in batch.items() if k.startswith(prefix)}
+        if "input_ids" not in inputs:
+            raise KeyError(
+                f"The batch has no '{prefix}*' prompt: run it through the policy's preprocessor "
+                "(make_pre_post_processors / policy_preprocessor.json) first."
+            )
+        inputs["pixel_values_videos"] = batch[VIDEO_KEY]
+        return inputs
+
+    def _rationale_inputs(self, batch: dict) -> dict[str, Tensor]:
+        """Stage-1 inputs; a sample without rationale is an error unless skip_missing_rationale."""
+        if RATIONALE_PREFIX + "input_ids" not in batch:
+            raise ValueError(
+                "Stage 1 trains on chain-of-thought rationales, and this batch has none: the dataset has no "
+                f"'{self.config.rationale_style}' rows in its language columns. Annotate it first "
+                "(autotraces-annotate)."
+            )
+        inputs = self._model_inputs(batch, RATIONALE_PREFIX)
+        missing = ~inputs["present"].bool()
+        if bool(missing.any()) and not self.config.skip_missing_rationale:
+            index = batch.get(INDEX_KEY)
+            which = index[missing.to(index.device)].tolist() if index is not None else "?"
+            raise ValueError(
+                f"Stage 1 needs a '{self.config.rationale_style}' rationale for every sample; dataset frames "
+                f"{which} have none. Annotate them or set --policy.skip_missing_rationale=true."
+            )
+        return inputs
+
+    def input_embeddings(self, inputs: dict[str, Tensor]) -> Tensor:
+        """Token embeddings with video features and PointEncoder(x, y) merged in at their placeholders."""
+        input_ids = inputs["input_ids"]
+        embeds = self.backbone.embed(input_ids)
+        point_mask = inputs["point_input_mask"]
+        if bool(point_mask.any()):
+            encoded = self.point_encoder(inputs["point_values"]).to(embeds.dtype)
+            embeds = torch.where(point_mask[..., None], encoded, embeds)
+        placeholders = (input_ids == self.token_ids.point) & ~point_mask
+        if self.config.trajectory_mode == "fixed" and bool(placeholders.any()):
+            embeds = torch.where(placeholders[..., None], self.point_query.to(embeds.dtype), embeds)
+        video_mask = input_ids == self.backbone.video_token_id
+        pixels = inputs["pixel_values_videos"].to(self.device, embeds.dtype)
+        features = self.backbone.video_embeds(pixels).to(embeds.dtype)
+        if features.shape[1] != int(video_mask[0].sum()):
+            raise ValueError(
+                f"The prompt holds {int(video_mask[0].sum())} video placeholders but the vision tower gave "
+                f"{features.shape[1]} features: the preprocessor and the backbone disagree."
+            )
+        return embeds.masked_scatter(video_mask[..., None], features.reshape(-1, features.shape[-1]))
+
+    @property
+    def device(self) -> torch.device:
+        return self.point_head.mlp[0].weight.device
+
+    def _hidden_states(self, inputs: dict[str, Tensor]) -> Tensor:
+        embeds = self.input_embeddings(inputs)
+        mask = inputs["attention_mask"]
+        position_ids = (mask.cumsum(-1) - 1).clamp(min=0)
+        hidden, _ = self.backbone.decode(embeds, mask, position_ids, past_key_values=None, use_cache=False)
+        return hidden
+
+    # ----- training -----------------------------------------------------------------------------
+
+    def forward(self, batch: dict, reduction: str = "mean") -> tuple[Tensor, dict]:
+        """Stage 2: CE on answer tokens + L1 on waypoints (eq. 4); stage 1: CE on the rationale."""
+        inputs = self._rationale_inputs(batch) if self.config.stage == 1 else self._model_inputs(batch)
+        hidden = self._hidden_states(inputs)
+        labels = inputs["labels"]
+        shifted = labels[:, 1:]
+        supervised = shifted != IGNORE_INDEX
+        zero = hidden.sum() * 0.0
+        per_sample_ce = torch.zeros(hidden.shape[0], device=hidden.device)
+        if bool(supervised.any()):
+            token_logits = self.backbone.logits(hidden[:, :-1][supervised]).float()
+            token_ce = F.cross_entropy(token_logits, shifted[supervised], reduction="none")
+            rows = supervised.nonzero()[:, 0]
+            per_sample_ce = per_sample_ce.index_add(0, rows, token_ce) / supervised.sum(1).clamp(min=1)
+            text_loss = token_ce.mean()
+        else:
+            text_loss = zero
+        target_mask = inputs["target_mask"]
+        per_sample_l1 = torch.zeros(hidden.shape[0], device=hidden.device)
+        if self.config.stage == 2 and bool(target_mask.any()):
+            predicted = self.point_head(hidden[target_mask])
+            point_l1 = (predicted - inputs["point_targets"][target_mask].float()).abs().sum(-1)
+            rows = target_mask.nonzero()[:, 0]
+            per_sample_l1 = per_sample_l1.index_add(0, rows, point_l1) / target_mask.sum(1).clamp(min=1)
+            point_loss = point_l1.mean()
+        else:
+            point_loss = zero
+        cfg = self.config
+        loss = cfg.text_loss_weight * text_loss + cfg.point_loss_weight * point_loss
+        info = {"text_loss": float(text_loss.detach()), "point_loss": float(point_loss.detach())}
+        if reduction == "none":
+            return cfg.text_loss_weight * per_sample_ce + cfg.point_loss_weight * per_sample_l1, info
+        return loss, info
+
+    def get_optim_params(self) -> list[nn.Parameter]:
+        return [p for p in self.parameters() if p.requires_grad]
+
+    # ----- inference ----------------------------------------------------------------------------
+
+    @property
+    def max_new_tokens(self) -> int:
+        if self.config.max_new_tokens is not None:
+            return self.config.max_new_tokens
+        if self.config.trajectory_mode == "text":
+            return 16 * self.config.max_horizon + 8
+        return self.config.max_horizon + 4
+
+    def _banned_tokens(self) -> list[int]:
+        ids = [self.backbone.video_token_id, self.backbone.image_token_id]
+        return [i for i in ids if i is not None]
+
+    @torch.no_grad()
+    def predict_trajectory(self, batch: dict) -> TrajectoryPrediction:
+        """Waypoints for each sample at the horizon its prompt asks for, with execution flags."""
+        inputs = self._model_inputs(batch)
+        horizons = inputs["horizon"].cpu()
+        if self.config.trajectory_mode == "fixed":
+            return self._predict_fixed(inputs, horizons)
+        result = generate(
+            decode=self.backbone.decode,
+            logits=self.backbone.logits,
+            embed=self.backbone.embed,
+            point_encoder=self.point_encoder,
+            point_head=self.point_head,
+            inputs_embeds=self.input_embeddings(inputs),
+            attention_mask=inputs["attention_mask"],
+            token_ids=self.token_ids,
+            eos_token_id=self.tokenizer.eos_token_id,
+            banned_token_ids=self._banned_tokens(),
+            max_new_tokens=self.max_new_tokens,
+            allow_points=self.config.trajectory_mode == "point",
+        )
+        eos = self.tokenizer.eos_token_id
+        waypoints = torch.zeros(len(horizons), int(horizons.max()), 2)
+        executed = torch.zeros(len(horizons), dtype=torch.bool)
+        texts = None
+        if self.config.trajectory_mode == "text":
+            texts = [self.tokenizer.decode(t, skip_special_tokens=True) for t in result.tokens]
+        for i, horizon in enumerate(horizons.tolist()):
+            if texts is not None:
+                points, well_formed = parse_trajectory(texts[i], horizon)
+                executed[i] = well_formed and result.stopped[i]
+            else:
+                points = hold_last(result.points[i], horizon)
+                executed[i] = point_answer_executed(result.tokens[i], horizon, self.token_ids, eos)
+            waypoints[i, :horizon] = points
+            waypoints[i, horizon:] = points[-1]
+        num_tokens = torch.tensor([len(t) for t in result.tokens])
+        return TrajectoryPrediction(waypoints, horizons, executed, num_tokens, texts)
+
+    def _predict_fixed(self, inputs: dict[str, Tensor], horizons: Tensor) -> TrajectoryPrediction:
+        """One pass: the PointHead reads every placeholder's hidden state at once."""
+        hidden = self._hidden_states(inputs)
+        placeholders = (inputs["input_ids"] == self.token_ids.point) & ~inputs["point_input_mask"]
+        points = self.point_head(hidden[placeholders]).reshape(hidden.shape[0], -1, 2).cpu()
+        longest = int(horizons.max())
+        waypoints = points[:, :longest]
+        num_tokens = torch.full((len(horizons),), points.shape[1] + 2)
+        return TrajectoryPrediction(
+            waypoints, horizons, torch.ones(len(horizons), dtype=torch.bool), num_tokens
+        )
+
+    @torch.no_grad()
+    def generate_rationale(self, batch: dict) -> list[str]:
+        """Stage-1 text: a rationale from the video, history and goal of each sample."""
+        inputs = self._model_inputs(batch, RATIONALE_PREFIX)
+        result = generate(
+            decode=self.backbone.decode,
+            logits=self.backbone.logits,
+            embed=self.backbone.embed,
+            point_encoder=self.point_encoder,
+            point_head=self.point_head,
+            inputs_embeds=self.input_embeddings(inputs),
+            attention_mask=inputs["attention_mask"],
+            token_ids=self.token_ids,
+            eos_token_id=self.tokenizer.eos_token_id,
+            banned_token_ids=self._banned_tokens(),
+            max_new_tokens=self.config.max_rationale_tokens,
+            allow_points=False,
+        )
+        return [self.tokenizer.decode(t, skip_special_tokens=True).strip() for t in result.tokens]
+
+    @torch.no_grad()
+    def predict_action_chunk(self, batch: dict, **kwargs) -> Tensor:
+        """(B, T, 3) per-step motions (dx, dy, dyaw) of the dataset's `action`, composing to the waypoints."""
+        prediction = self.predict_trajectory(batch)
+        self.last_prediction = prediction
+        return waypoints_to_actions(prediction.waypoints).to(self.device)
+
+    @torch.no_grad()
+    def select_action(self, batch: dict, **kwargs) -> Tensor:
+        """Serve the predicted trajectory one motion at a time; re-plan when it is used up."""
+        if not self._action_queue:
+            chunk = self.predict_action_chunk(batch)
+            self._action_queue.extend(chunk.transpose(0, 1))
+        return self._action_queue.popleft()
+
+    def reset(self) -> None:
+        self._action_queue: deque[Tensor] = deque()
+        self.last_prediction: TrajectoryPrediction | None = None
+
+    # ----- checkpoints --------------------------------------------------------------------------
+
+    def _weights_to_save(self) -> dict[str, Tensor]:
+        """Trainable weights only, unless the backbone cannot be rebuilt identically from its name."""
+        state = self.state_dict()
+        if not self.backbone.weights_reproducible:
+            return {k: v.contiguous() for k, v in state.items()}
+        trainable = {name for name, p in self.named_parameters() if p.requires_grad}
+        trainable |= {"point_query"}
+        return {k: v.contiguous() for k, v in state.items() if k in trainable}
+
+    def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
+        self.config._save_pretrained(save_directory)
+        weights = self._weights_to_save() if state_dict is None else state_dict
+        save_file(weights, str(Path(save_directory) / WEIGHTS_FILE))
+
+    @classmethod
+    def _load_as_safetensor(cls, model: "AutoTracesPolicy", model_file: str, map_location: str, strict: bool):
+        weights = load_file(model_file, device="cpu")
+        missing, unexpected = model.load_state_dict(weights, strict=False)
+        if unexpected:
+            raise ValueError(
+                f"{model_file} holds weights this AutoTraces policy does not have: {unexpected[:5]}"
+            )
+        expected = set(model._weights_to_save())
+        not_loaded = sorted(expected & set(missing))
+        if not_loaded:
+            raise ValueError(
+                f"{model_file} lacks trained weights: {not_loaded[:5]} ({len(not_loaded)} in all)"
+            )
+        return model

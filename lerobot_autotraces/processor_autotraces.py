@@ -1,0 +1,285 @@
+"""AutoTraces processors: rationale extraction, the prompt step (saved in policy_preprocessor.json)."""
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import torch
+from lerobot.configs.types import PipelineFeatureType, PolicyFeature
+from lerobot.lerobot_types import TransitionKey
+from lerobot.processor import (
+    EnvTransition,
+    PolicyAction,
+    PolicyProcessorPipeline,
+    ProcessorStep,
+    ProcessorStepRegistry,
+    make_default_policy_processor_steps,
+    make_policy_processor_pipelines,
+)
+from torch import Tensor
+
+from .backbones import load_processor
+from .configuration_autotraces import STATE_KEY, AutoTracesConfig
+from .geometry import compose_actions, split_state
+from .prompt import PromptBuilder
+from .rationale import batch_rationales, load_rationale_table
+from .tokenization import add_trajectory_tokens
+
+# Model inputs the prompt step adds to the batch: one encoding for trajectories, one for rationales
+# (stage 1), so that a checkpoint's saved step serves both stages.
+TRAJECTORY_PREFIX = "autotraces.trajectory."
+RATIONALE_PREFIX = "autotraces.rationale."
+VIDEO_KEY = "autotraces.pixel_values_videos"
+INDEX_KEY = "autotraces.index"
+RATIONALE_KEY = "autotraces_rationale"
+# Per-sample horizon a caller asks for at inference, passed as batch["info"]["horizon"]
+# (LeRobot keeps `info` through the pipeline but drops unknown top-level keys).
+HORIZON_KEY = "horizon"
+
+
+@dataclass
+@ProcessorStepRegistry.register(name="autotraces_rationale")
+class AutoTracesRationaleStep(ProcessorStep):
+    """Attaches each sample's rationale (stage 1) before batching drops the language columns.
+
+    Read from the sample's language columns when they are there, else looked up by frame `index`
+    in the training dataset's parquet files (LeRobot's collate function drops those columns).
+    """
+
+    style: str = "cot"
+    # Root of the training dataset whose rationales are looked up by frame index.
+    dataset_root: str | None = None
+
+    _table: dict[int, str] = field(default_factory=dict, init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        if self.dataset_root and Path(self.dataset_root).is_dir():
+            self._table = load_rationale_table(self.dataset_root, self.style)
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        data = dict(transition.get(TransitionKey.COMPLEMENTARY_DATA) or {})
+        events, persistent = data.get("language_events"), data.get("language_persistent")
+        index = data.get("index")
+        if events is not None or persistent is not None:
+            tasks = data.get("task")
+            batch_size = len(tasks) if isinstance(tasks, list) else 1
+            rationales = batch_rationales(events, persistent, self.style, batch_size)
+        elif self._table and isinstance(index, Tensor):
+            rationales = [self._table.get(int(i)) for i in index.flatten().tolist()]
+        else:
+            return transition
+        data[RATIONALE_KEY] = rationales
+        new = transition.copy()
+        new[TransitionKey.COMPLEMENTARY_DATA] = data
+        return new
+
+    def get_config(self) -> dict[str, Any]:
+        return {"style": self.style, "dataset_root": self.dataset_root}
+
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+        return features
+
+
+@dataclass
+@ProcessorStepRegistry.register(name="autotraces_prompt")
+class AutoTracesPromptStep(ProcessorStep):
+    """Turns observations (and, in training, the action chunk or rationale) into VLM inputs.
+
+    Training batches carry `action`: the horizon T is drawn per sample and the answer appended for
+    teacher forcing; with rationales in the batch, stage-1 prompts are encoded too. Inference
+    batches carry no action: T comes from `batch["info"]["horizon"]`
+    (int, list or tensor) or `inference_horizon`, and the prompt ends where generation starts.
+    """
+
+    backbone: str = "smollm2"
+    backbone_revision: str | None = None
+    trajectory_mode: str = "point"
+    history_length: int = 8
+    max_horizon: int = 20
+    train_horizon_range: tuple[int, int] = (5, 10)
+    inference_horizon: int = 10
+    video_key: str = "observation.images.front"
+    video_frames: int = 9
+    video_fps: float = 1.0
+    waypoint_spacing_s: float = 1.0
+    text_decimals: int = 2
+    default_task: str = ""
+
+    _builder: PromptBuilder = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.train_horizon_range = tuple(self.train_horizon_range)
+        processor = load_processor(self.backbone, revision=self.backbone_revision)
+        self.processor = processor
+        token_ids = add_trajectory_tokens(processor.tokenizer)
+        video_token = processor.video_token
+        self._builder = PromptBuilder(
+            tokenizer=processor.tokenizer,
+            token_ids=token_ids,
+            video_token=video_token,
+            video_token_id=processor.tokenizer.convert_tokens_to_ids(video_token),
+            video_tokens=self._count_video_tokens(processor, video_token),
+            mode=self.trajectory_mode,
+            video_frames=self.video_frames,
+            video_fps=self.video_fps,
+            waypoint_spacing_s=self.waypoint_spacing_s,
+            max_horizon=self.max_horizon,
+            decimals=self.text_decimals,
+        )
+
+    @property
+    def builder(self) -> PromptBuilder:
+        return self._builder
+
+    def _count_video_tokens(self, processor: Any, video_token: str) -> int:
+        """Ask the backbone's own processor how many placeholders one clip expands to."""
+        clip = torch.zeros(self.video_frames, 3, 120, 160, dtype=torch.uint8)
+        ids = processor(text=[video_token], videos=[clip], return_tensors="pt")["input_ids"][0]
+        return int((ids == processor.tokenizer.convert_tokens_to_ids(video_token)).sum())
+
+    def pixel_values(self, video: Tensor) -> Tensor:
+        """(B, F, C, H, W) floats in [0, 1] -> the backbone's `pixel_values_videos`."""
+        clips = list(video.clamp(0, 1).mul(255).round().to(torch.uint8).cpu())
+        return self.processor.video_processor(videos=clips, return_tensors="pt")["pixel_values_videos"]
+
+    def _horizons(self, info: dict, batch_size: int, valid: Tensor | None) -> list[int]:
+        if valid is not None:
+            low, high = self.train_horizon_range
+            drawn = torch.randint(low, high + 1, (batch_size,))
+            return torch.minimum(drawn, valid).tolist()
+        requested = info.get(HORIZON_KEY, self.inference_horizon)
+        if isinstance(requested, Tensor):
+            requested = requested.flatten().tolist()
+        if isinstance(requested, int | float):
+            requested = [requested] * batch_size
+        horizons = [int(h) for h in requested]
+        if len(horizons) != batch_size or not all(1 <= h <= self.max_horizon for h in horizons):
+            raise ValueError(f"horizon must be in [1, {self.max_horizon}] per sample, got {requested}.")
+        return horizons
+
+    def __call__(self, transition: EnvTransition) -> EnvTransition:
+        observation = transition.get(TransitionKey.OBSERVATION) or {}
+        data = dict(transition.get(TransitionKey.COMPLEMENTARY_DATA) or {})
+        action = transition.get(TransitionKey.ACTION)
+        if STATE_KEY not in observation or self.video_key not in observation:
+            raise KeyError(f"AutoTraces needs '{STATE_KEY}' and '{self.video_key}' in the observation.")
+        state = observation[STATE_KEY]
+        state = state[:, -1] if state.dim() == 3 else state
+        video = observation[self.video_key]
+        video = video.unsqueeze(1) if video.dim() == 4 else video
+        batch_size = state.shape[0]
+        history, goal = split_state(state.float().cpu(), self.history_length)
+
+        future, valid = None, None
+        if action is not None:
+            chunk = action.float().cpu()
+            pad = data.get("action_is_pad")
+            pad = torch.zeros(chunk.shape[:2], dtype=torch.bool) if pad is None else pad.cpu().bool()
+            # Waypoints after the first padded step are not real: count the leading valid ones.
+            valid = (~pad).long().cumprod(dim=1).sum(dim=1)
+            future = compose_actions(chunk)[..., :2]
+        horizons = self._horizons(transition.get(TransitionKey.INFO) or {}, batch_size, valid)
+        tasks = data.get("task") or [self.default_task] * batch_size
+        tasks = [tasks] if isinstance(tasks, str) else [task or self.default_task for task in tasks]
+
+        trajectory = []
+        for i in range(batch_size):
+            sample_future = None
+            if future is not None and horizons[i] > 0:
+                keep = int(valid[i]) if self.trajectory_mode == "fixed" else horizons[i]
+                sample_future = future[i, : min(keep, self.max_horizon)]
+            trajectory.append(
+                self._builder.encode(history[i], goal[i], tasks[i], max(horizons[i], 1), future=sample_future)
+            )
+        outputs = {TRAJECTORY_PREFIX + k: v for k, v in self._builder.collate(trajectory).items()}
+
+        rationales = data.get(RATIONALE_KEY)
+        if rationales is not None or action is None:
+            # Stage-1 prompts: with the rationale as answer in training, open-ended at inference.
+            rationales = rationales or [None] * batch_size
+            encoded = [
+                self._builder.encode(history[i], goal[i], tasks[i], 1, rationale=rationales[i], stage=1)
+                for i in range(batch_size)
+            ]
+            outputs.update({RATIONALE_PREFIX + k: v for k, v in self._builder.collate(encoded).items()})
+            outputs[RATIONALE_PREFIX + "present"] = torch.tensor([r is not None for r in rationales])
+        outputs[VIDEO_KEY] = self.pixel_values(video)
+        index = data.get("index")
+        if isinstance(index, Tensor):
+            outputs[INDEX_KEY] = index.flatten()
+        data.update(outputs)
+        new = transition.copy()
+        new[TransitionKey.COMPLEMENTARY_DATA] = data
+        return new
+
+    def get_config(self) -> dict[str, Any]:
+        return {
+            "backbone": self.backbone,
+            "backbone_revision": self.backbone_revision,
+            "trajectory_mode": self.trajectory_mode,
+            "history_length": self.history_length,
+            "max_horizon": self.max_horizon,
+            "train_horizon_range": list(self.train_horizon_range),
+            "inference_horizon": self.inference_horizon,
+            "video_key": self.video_key,
+            "video_frames": self.video_frames,
+            "video_fps": self.video_fps,
+            "waypoint_spacing_s": self.waypoint_spacing_s,
+            "text_decimals": self.text_decimals,
+            "default_task": self.default_task,
+        }
+
+    def transform_features(
+        self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
+    ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
+        return features
+
+
+def make_prompt_step(config: AutoTracesConfig) -> AutoTracesPromptStep:
+    """The prompt step a policy with this config expects (the policy shares its tokenizer)."""
+    fps = config.dataset_fps or 1.0
+    return AutoTracesPromptStep(
+        backbone=config.backbone,
+        backbone_revision=config.backbone_revision,
+        trajectory_mode=config.trajectory_mode,
+        history_length=config.history_length,
+        max_horizon=config.max_horizon,
+        train_horizon_range=tuple(config.train_horizon_range),
+        inference_horizon=config.inference_horizon,
+        video_key=config.video_key,
+        video_frames=config.video_frames,
+        video_fps=fps / config.video_frame_stride,
+        waypoint_spacing_s=1.0 / fps,
+        text_decimals=config.text_decimals,
+        default_task=config.default_task,
+    )
+
+
+def _dataset_root(config: AutoTracesConfig) -> str | None:
+    """The training dataset's root, which `make_policy` leaves on the config."""
+    meta = getattr(config, "_runtime_dataset_meta", None)
+    root = getattr(meta, "root", None)
+    return str(root) if root is not None else None
+
+
+def make_autotraces_pre_post_processors(
+    config: AutoTracesConfig,
+    dataset_stats: dict[str, dict[str, Tensor]] | None = None,
+) -> tuple[
+    PolicyProcessorPipeline[dict[str, Any], dict[str, Any]],
+    PolicyProcessorPipeline[PolicyAction, PolicyAction],
+]:
+    """Pre: rename, rationale, batch, normalise (identity: metres stay metres), prompt, device."""
+    steps = make_default_policy_processor_steps(config, dataset_stats)
+    input_steps: list[ProcessorStep] = [
+        steps.rename_observations,
+        AutoTracesRationaleStep(style=config.rationale_style, dataset_root=_dataset_root(config)),
+        steps.add_batch_dim,
+        steps.normalize,
+        make_prompt_step(config),
+        steps.to_device,
+    ]
+    output_steps: list[ProcessorStep] = [steps.unnormalize, steps.to_cpu]
+    return make_policy_processor_pipelines(input_steps=input_steps, output_steps=output_steps)

@@ -1,0 +1,159 @@
+"""The one prompt builder of training and inference: text, video metadata, `<point>` history and goal."""
+
+from dataclasses import dataclass
+
+import torch
+from torch import Tensor
+from transformers import PreTrainedTokenizerBase
+
+from .text_trajectory import format_point, format_trajectory
+from .tokenization import POINT_END_TOKEN, POINT_START_TOKEN, POINT_TOKEN, TrajectoryTokenIds
+
+IGNORE_INDEX = -100
+RATIONALE_REQUEST = "Describe the obstacles, people and free space, then the action the robot should take."
+
+
+@dataclass
+class EncodedPrompt:
+    """One sample as token ids plus the waypoint values that replace `<point>` embeddings."""
+
+    input_ids: list[int]
+    # Next-token targets (IGNORE_INDEX where nothing is learned).
+    labels: list[int]
+    # (S, 2) waypoint fed as input embedding at positions where point_input_mask is set.
+    point_values: Tensor
+    point_input_mask: Tensor
+    # (S, 2) waypoint the PointHead must decode from the hidden state at positions where target_mask is set.
+    point_targets: Tensor
+    target_mask: Tensor
+    horizon: int
+
+
+@dataclass
+class PromptBuilder:
+    """Builds AutoTraces prompts (paper Fig. 2/3) for `point`, `text` and `fixed` trajectory modes."""
+
+    tokenizer: PreTrainedTokenizerBase
+    token_ids: TrajectoryTokenIds
+    video_token: str
+    video_token_id: int
+    # Number of `<video>` placeholders the clip occupies (features per frame x frames).
+    video_tokens: int
+    mode: str
+    video_frames: int
+    video_fps: float
+    waypoint_spacing_s: float
+    max_horizon: int
+    decimals: int = 2
+
+    def _points_text(self, points: Tensor) -> str:
+        if self.mode == "text":
+            return ", ".join(format_point(p, self.decimals) for p in points)
+        return POINT_TOKEN * len(points)
+
+    def _question(self, task: str, history: Tensor, goal: Tensor, request: str) -> str:
+        goal_text = format_point(goal, self.decimals) if self.mode == "text" else POINT_TOKEN
+        return (
+            f"USER: {self.video_token}\n{task}\n"
+            f"The video has {self.video_frames} frames at {self.video_fps:g} fps and ends now.\n"
+            f"Past {len(history)} waypoints (metres, x forward, y left): {self._points_text(history)}\n"
+            f"Goal: {goal_text}\n{request} ASSISTANT:"
+        )
+
+    def trajectory_request(self, horizon: int) -> str:
+        return f"Predict the next {horizon} waypoints, one every {self.waypoint_spacing_s:g} s."
+
+    def _tokens(self, text: str, *, add_special_tokens: bool = False) -> list[int]:
+        return self.tokenizer(text, add_special_tokens=add_special_tokens)["input_ids"]
+
+    def _prompt_ids(self, text: str) -> list[int]:
+        ids = self._tokens(text, add_special_tokens=True)
+        if ids.count(self.video_token_id) != 1:
+            raise ValueError(f"The tokenizer did not keep '{self.video_token}' as one token.")
+        at = ids.index(self.video_token_id)
+        return ids[:at] + [self.video_token_id] * self.video_tokens + ids[at + 1 :]
+
+    def encode(
+        self,
+        history: Tensor,
+        goal: Tensor,
+        task: str,
+        horizon: int,
+        future: Tensor | None = None,
+        rationale: str | None = None,
+        stage: int = 2,
+    ) -> EncodedPrompt:
+        """Encode one sample; with `future` (T, 2) or `rationale` the answer follows (teacher forcing)."""
+        request = (
+            RATIONALE_REQUEST
+            if stage == 1
+            else self.trajectory_request(self.max_horizon if self.mode == "fixed" else horizon)
+        )
+        prompt = self._prompt_ids(self._question(task, history, goal, request))
+        known_points = [] if self.mode == "text" else [*history, goal]
+        answer: list[int] = []
+        answer_points: list[Tensor] = []
+        if stage == 1:
+            if rationale is not None:
+                answer = self._tokens(" " + rationale.strip()) + [self.tokenizer.eos_token_id]
+        elif self.mode == "fixed":
+            answer = self._tokens(POINT_START_TOKEN + POINT_TOKEN * self.max_horizon + POINT_END_TOKEN)
+        elif future is not None:
+            if self.mode == "text":
+                answer = self._tokens(" " + format_trajectory(future, self.decimals))
+            else:
+                answer = self._tokens(POINT_START_TOKEN + POINT_TOKEN * len(future) + POINT_END_TOKEN)
+                answer_points = list(future)
+            answer = answer + [self.tokenizer.eos_token_id]
+
+        input_ids = prompt + answer
+        length = len(input_ids)
+        learn_answer = stage == 1 or self.mode != "fixed"
+        labels = [IGNORE_INDEX] * len(prompt) + (answer if learn_answer else [IGNORE_INDEX] * len(answer))
+        point_positions = [i for i, tok in enumerate(input_ids) if tok == self.token_ids.point]
+        point_values = torch.zeros(length, 2)
+        point_input_mask = torch.zeros(length, dtype=torch.bool)
+        point_targets = torch.zeros(length, 2)
+        target_mask = torch.zeros(length, dtype=torch.bool)
+        fed = known_points + answer_points
+        for position, value in zip(point_positions, fed, strict=False):
+            point_values[position] = value
+            point_input_mask[position] = True
+        if stage == 2 and self.mode == "point":
+            for position, value in zip(point_positions[len(known_points) :], answer_points, strict=True):
+                point_targets[position - 1] = value
+                target_mask[position - 1] = True
+        if stage == 2 and self.mode == "fixed" and future is not None:
+            for position, value in zip(point_positions[len(known_points) :], future, strict=False):
+                point_targets[position] = value
+                target_mask[position] = True
+        return EncodedPrompt(
+            input_ids, labels, point_values, point_input_mask, point_targets, target_mask, horizon
+        )
+
+    def collate(self, samples: list[EncodedPrompt]) -> dict[str, Tensor]:
+        """Left-pad a batch so every sample's last prompt token sits at the same position."""
+        length = max(len(s.input_ids) for s in samples)
+        pad_id = self.tokenizer.pad_token_id
+        if pad_id is None:
+            pad_id = self.tokenizer.eos_token_id
+        batch = {
+            "input_ids": torch.full((len(samples), length), pad_id, dtype=torch.long),
+            "attention_mask": torch.zeros(len(samples), length, dtype=torch.long),
+            "labels": torch.full((len(samples), length), IGNORE_INDEX, dtype=torch.long),
+            "point_values": torch.zeros(len(samples), length, 2),
+            "point_input_mask": torch.zeros(len(samples), length, dtype=torch.bool),
+            "point_targets": torch.zeros(len(samples), length, 2),
+            "target_mask": torch.zeros(len(samples), length, dtype=torch.bool),
+            "horizon": torch.tensor([s.horizon for s in samples], dtype=torch.long),
+        }
+        for row, s in enumerate(samples):
+            start = length - len(s.input_ids)
+            batch["input_ids"][row, start:] = torch.tensor(s.input_ids)
+            batch["attention_mask"][row, start:] = 1
+            batch["labels"][row, start:] = torch.tensor(s.labels)
+            batch["point_values"][row, start:] = s.point_values
+            batch["point_input_mask"][row, start:] = s.point_input_mask
+            batch["point_targets"][row, start:] = s.point_targets
+            batch["target_mask"][row, start:] = s.target_mask
+        return batch

@@ -1,0 +1,310 @@
+import pytest
+import torch
+from lerobot.configs.types import FeatureType, PolicyFeature
+from lerobot.processor import PolicyProcessorPipeline
+
+from lerobot_autotraces.geometry import compose_actions
+from lerobot_autotraces.modeling_autotraces import AutoTracesPolicy
+from lerobot_autotraces.tokenization import TRAJECTORY_TOKENS
+
+from .policy_helpers import build, inference_batch, raw_batch, tiny_config
+
+
+@pytest.fixture(scope="module")
+def point_setup(sample_dataset_root):
+    return build(sample_dataset_root)
+
+
+def _overfit(policy, pre, dataset, indices, steps=60, lr=3e-3):
+    """A few optimiser steps on one batch so that greedy decoding emits `<point>` structure."""
+    policy.train()
+    optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=lr)
+    raw = raw_batch(dataset, indices)
+    for _ in range(steps):
+        loss, _ = policy.forward(pre(dict(raw)))
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    policy.eval()
+
+
+def test_trajectory_tokens_are_in_tokenizer_and_embeddings(point_setup):
+    policy, *_ = point_setup
+    ids = [policy.tokenizer.convert_tokens_to_ids(t) for t in TRAJECTORY_TOKENS]
+    assert len(set(ids)) == 3 and policy.tokenizer.unk_token_id not in ids
+    rows = policy.backbone.model.get_input_embeddings().weight.shape[0]
+    assert max(ids) < rows == len(policy.tokenizer)
+
+
+def test_only_lora_heads_and_new_rows_train(point_setup):
+    policy, *_ = point_setup
+    trainable = [n for n, p in policy.named_parameters() if p.requires_grad]
+    assert any("lora_A" in n for n in trainable)
+    assert any(n.startswith("point_encoder") for n in trainable)
+    assert any(n.startswith("point_head") for n in trainable)
+    assert not any("lora" in n and "vision_tower" in n for n in trainable), (
+        "LoRA must stay off the vision tower"
+    )
+    frozen_embed = [n for n, p in policy.named_parameters() if "embed_tokens" in n and not p.requires_grad]
+    assert frozen_embed, "the original embedding rows stay frozen"
+
+
+def test_forward_returns_loss_components_as_floats(point_setup):
+    policy, pre, _, dataset = point_setup
+    policy.train()
+    batch = pre(raw_batch(dataset, [3, 10, 20, 30]))
+    loss, info = policy.forward(batch)
+    assert loss.ndim == 0 and torch.isfinite(loss)
+    assert isinstance(info["text_loss"], float) and isinstance(info["point_loss"], float)
+    assert info["point_loss"] > 0 and info["text_loss"] > 0
+    loss.backward()
+    grads = {n: p.grad for n, p in policy.named_parameters() if p.requires_grad}
+    assert grads["point_head.mlp.2.weight"] is not None
+    assert all(p.grad is None for p in policy.parameters() if not p.requires_grad)
+    policy.zero_grad()
+
+
+def test_point_targets_are_the_composed_action_chunk(point_setup):
+    policy, pre, _, dataset = point_setup
+    raw = raw_batch(dataset, [5, 22])
+    batch = pre(raw)
+    targets = batch["autotraces.trajectory.point_targets"][batch["autotraces.trajectory.target_mask"]]
+    horizons = batch["autotraces.trajectory.horizon"].tolist()
+    expected = torch.cat([compose_actions(raw["action"][i : i + 1])[0, : horizons[i], :2] for i in range(2)])
+    assert torch.allclose(targets, expected, atol=1e-6)
+    low, high = policy.config.train_horizon_range
+    assert all(low <= h <= high for h in horizons) or horizons[1] <= 1  # index 22 is near its episode end
+
+
+def test_padded_actions_never_become_targets(point_setup):
+    _, pre, _, dataset = point_setup
+    last_of_episode = dataset.meta.episodes["dataset_to_index"][0] - 2
+    raw = raw_batch(dataset, [last_of_episode])
+    valid = int((~raw["action_is_pad"][0]).sum())
+    batch = pre(raw)
+    assert int(batch["autotraces.trajectory.horizon"][0]) <= valid
+    assert int(batch["autotraces.trajectory.target_mask"].sum()) == int(
+        batch["autotraces.trajectory.horizon"][0]
+    )
+
+
+def test_generation_equals_teacher_forcing(sample_dataset_root):
+    policy, pre, _, dataset = build(sample_dataset_root)
+    indices = [2, 9, 15, 30]
+    _overfit(policy, pre, dataset, indices)
+    horizons = [2, 5, 3, 4]
+    batch = pre(inference_batch(dataset, indices, horizons))
+    prediction = policy.predict_trajectory(batch)
+    assert prediction.num_tokens.tolist() and prediction.executed.dtype == torch.bool
+    generated = _last_tokens(policy, batch)
+    checked_points = 0
+    for i in range(len(indices)):
+        # Rebuild sample i alone, without padding, and feed prompt + generated tokens in one pass.
+        mask = batch["autotraces.trajectory.attention_mask"][i].bool()
+        tokens, points = generated[i]
+        ids = torch.cat([batch["autotraces.trajectory.input_ids"][i][mask], torch.tensor(tokens)])[None]
+        values = torch.cat(
+            [batch["autotraces.trajectory.point_values"][i][mask], torch.zeros(len(tokens), 2)]
+        )
+        fed = torch.cat(
+            [
+                batch["autotraces.trajectory.point_input_mask"][i][mask],
+                torch.zeros(len(tokens), dtype=torch.bool),
+            ]
+        )
+        gen_point_positions = [
+            mask.sum().item() + k for k, t in enumerate(tokens) if t == policy.token_ids.point
+        ]
+        for position, value in zip(gen_point_positions, points, strict=True):
+            values[position] = value
+            fed[position] = True
+        inputs = {
+            "input_ids": ids,
+            "attention_mask": torch.ones_like(ids),
+            "point_values": values[None],
+            "point_input_mask": fed[None],
+            "pixel_values_videos": batch["autotraces.pixel_values_videos"][i : i + 1],
+        }
+        with torch.no_grad():
+            hidden = policy._hidden_states(inputs)[0]
+            logits = policy.backbone.logits(hidden)
+        prompt_length = int(mask.sum())
+        # Every generated token is the argmax of the teacher-forced logits one position earlier.
+        predicted = logits[prompt_length - 1 : prompt_length - 1 + len(tokens)].argmax(-1)
+        assert predicted.tolist() == tokens
+        for position, value in zip(gen_point_positions, points, strict=True):
+            decoded = policy.point_head(hidden[position - 1])
+            assert (decoded - value).abs().max() <= 1e-5
+            checked_points += 1
+    assert checked_points >= 4, "the overfitted model should emit points"
+
+
+def _last_tokens(policy, batch):
+    """Re-run the generation loop to get raw tokens and points (the policy keeps only the result)."""
+    from lerobot_autotraces.generation import generate
+
+    inputs = policy._model_inputs(batch)
+    result = generate(
+        decode=policy.backbone.decode,
+        logits=policy.backbone.logits,
+        embed=policy.backbone.embed,
+        point_encoder=policy.point_encoder,
+        point_head=policy.point_head,
+        inputs_embeds=policy.input_embeddings(inputs),
+        attention_mask=inputs["attention_mask"],
+        token_ids=policy.token_ids,
+        eos_token_id=policy.tokenizer.eos_token_id,
+        banned_token_ids=policy._banned_tokens(),
+        max_new_tokens=policy.max_new_tokens,
+    )
+    return list(zip(result.tokens, result.points, strict=True))
+
+
+def test_overfitted_policy_executes_requested_horizons(sample_dataset_root):
+    policy, pre, _, dataset = build(sample_dataset_root, train_horizon_range=(3, 3))
+    indices = [2, 9, 15, 30]
+    _overfit(policy, pre, dataset, indices, steps=150)
+    batch = pre(inference_batch(dataset, indices, [3] * 4))
+    prediction = policy.predict_trajectory(batch)
+    assert prediction.executed.all(), prediction
+    assert prediction.num_tokens.tolist() == [3 + 3] * 4
+
+
+def test_predict_action_chunk_and_select_action(point_setup):
+    policy, pre, _, dataset = point_setup
+    policy.eval()
+    batch = pre(inference_batch(dataset, [4, 12], [4, 4]))
+    chunk = policy.predict_action_chunk(batch)
+    assert chunk.shape == (2, 4, 3)
+    waypoints = policy.last_prediction.waypoints
+    assert torch.allclose(compose_actions(chunk)[..., :2], waypoints, atol=1e-4)
+    policy.reset()
+    first = policy.select_action(batch)
+    assert first.shape == (2, 3)
+    assert len(policy._action_queue) == 3
+    policy.reset()
+    assert len(policy._action_queue) == 0
+
+
+def test_checkpoint_round_trip(point_setup, tmp_path):
+    policy, pre, _, dataset = point_setup
+    policy.eval()
+    policy.save_pretrained(tmp_path)
+    pre.save_pretrained(tmp_path)
+    reloaded = AutoTracesPolicy.from_pretrained(tmp_path)
+    reloaded_pre = PolicyProcessorPipeline.from_pretrained(
+        tmp_path, config_filename="policy_preprocessor.json"
+    )
+    raw = inference_batch(dataset, [4, 12], [3, 6])
+    first, second = pre(dict(raw)), reloaded_pre(dict(raw))
+    for key in first:
+        if key.startswith("autotraces."):
+            assert torch.equal(first[key], second[key]), key
+    a, b = policy.predict_trajectory(first), reloaded.predict_trajectory(second)
+    assert torch.allclose(a.waypoints, b.waypoints, atol=1e-6)
+
+
+def test_validate_features_names_missing_key():
+    cfg = tiny_config()
+    cfg.input_features = {"observation.state": PolicyFeature(FeatureType.STATE, (18,))}
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (3,))}
+    with pytest.raises(ValueError, match="observation.images.front"):
+        cfg.validate_features()
+    cfg.input_features["observation.images.front"] = PolicyFeature(FeatureType.VISUAL, (3, 120, 160))
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (7,))}
+    with pytest.raises(ValueError, match="action"):
+        cfg.validate_features()
+
+
+def test_history_length_follows_state_shape():
+    cfg = tiny_config()
+    cfg.input_features = {
+        "observation.images.front": PolicyFeature(FeatureType.VISUAL, (3, 120, 160)),
+        "observation.state": PolicyFeature(FeatureType.STATE, (10,)),
+    }
+    cfg.output_features = {"action": PolicyFeature(FeatureType.ACTION, (3,))}
+    cfg.validate_features()
+    assert cfg.history_length == 4
+
+
+@pytest.mark.parametrize("mode", ["text", "fixed"])
+def test_ablation_modes_train_and_predict(sample_dataset_root, mode):
+    policy, pre, _, dataset = build(sample_dataset_root, trajectory_mode=mode, max_new_tokens=12)
+    policy.train()
+    loss, info = policy.forward(pre(raw_batch(dataset, [3, 10])))
+    assert torch.isfinite(loss)
+    if mode == "fixed":
+        assert info["text_loss"] == 0.0 and info["point_loss"] > 0
+    else:
+        assert info["point_loss"] == 0.0 and info["text_loss"] > 0
+    loss.backward()
+    policy.eval()
+    prediction = policy.predict_trajectory(pre(inference_batch(dataset, [3, 10], [2, 4])))
+    assert prediction.waypoints.shape == (2, 4, 2)
+    if mode == "text":
+        assert prediction.texts is not None and len(prediction.texts) == 2
+        assert not prediction.executed.any()  # an untrained model writes no well-formed list
+    else:
+        assert prediction.executed.all()
+        assert prediction.num_tokens.tolist() == [policy.config.max_horizon + 2] * 2
+
+
+RATIONALE = (
+    "A person walks ahead on the left; the corridor is free on the right. Keep straight, then turn right."
+)
+
+
+def _cot_row(text):
+    return {"role": "assistant", "content": text, "style": "cot", "camera": None, "tool_calls": None}
+
+
+def test_stage1_learns_the_rationale_only(sample_dataset_root):
+    policy, pre, _, dataset = build(sample_dataset_root, stage=1)
+    raw = raw_batch(dataset, [3, 10])
+    raw["language_events"] = [[_cot_row(RATIONALE)], [_cot_row(RATIONALE)]]
+    raw["language_persistent"] = [[], []]
+    batch = pre(raw)
+    labels = batch["autotraces.rationale.labels"][0]
+    learned = policy.tokenizer.decode(labels[labels != -100], skip_special_tokens=True)
+    assert learned.strip() == RATIONALE
+    policy.train()
+    loss, info = policy.forward(batch)
+    assert info["point_loss"] == 0.0 and info["text_loss"] > 0
+    loss.backward()
+    policy.eval()
+    texts = policy.generate_rationale(pre(inference_batch(dataset, [3], [4])))
+    assert len(texts) == 1 and isinstance(texts[0], str)
+
+
+def test_stage1_sample_without_rationale(sample_dataset_root):
+    policy, pre, _, dataset = build(sample_dataset_root, stage=1)
+    raw = raw_batch(dataset, [3, 10])
+    raw["language_events"] = [[_cot_row(RATIONALE)], []]
+    raw["language_persistent"] = [[], []]
+    batch = pre(raw)
+    with pytest.raises(ValueError, match=r"frames \[10\]"):
+        policy.forward(batch)
+    policy.config.skip_missing_rationale = True
+    loss, _ = policy.forward(batch)
+    assert torch.isfinite(loss)
+
+
+def test_rationales_are_looked_up_by_frame_index(tmp_path):
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from lerobot_autotraces.processor_autotraces import RATIONALE_KEY, AutoTracesRationaleStep
+    from lerobot_autotraces.rationale import load_rationale_table
+
+    (tmp_path / "data" / "chunk-000").mkdir(parents=True)
+    rows = [[_cot_row("first")], [], [{**_cot_row("other"), "style": "vqa"}, _cot_row("third")]]
+    pq.write_table(
+        pa.table({"index": [0, 1, 2], "language_events": rows}), tmp_path / "data/chunk-000/file-000.parquet"
+    )
+    assert load_rationale_table(tmp_path, "cot") == {0: "first", 2: "third"}
+    step = AutoTracesRationaleStep(dataset_root=str(tmp_path))
+    from lerobot.processor import TransitionKey
+    from lerobot.processor.converters import create_transition
+
+    out = step(create_transition(complementary_data={"index": torch.tensor([2, 1, 0]), "task": ["a"] * 3}))
+    assert out[TransitionKey.COMPLEMENTARY_DATA][RATIONALE_KEY] == ["third", None, "first"]
