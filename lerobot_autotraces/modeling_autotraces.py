@@ -212,6 +212,13 @@ class AutoTracesPolicy(PreTrainedPolicy):
             return cfg.text_loss_weight * per_sample_ce + cfg.point_loss_weight * per_sample_l1, info
         return loss, info
 
+    def wrap_with_peft(self, peft_config=None, peft_cli_overrides: dict | None = None):
+        """AutoTraces applies LoRA itself (language model, new token rows, heads): say where to set it."""
+        raise ValueError(
+            "AutoTraces already trains LoRA adapters on its language model; drop the --peft.* options and "
+            "use --policy.lora_r, --policy.lora_alpha, --policy.lora_dropout, --policy.lora_target_modules."
+        )
+
     def get_optim_params(self) -> list[nn.Parameter]:
         return [p for p in self.parameters() if p.requires_grad]
 
