@@ -1,0 +1,124 @@
+"""Fig. 6-style cases (top-down and, with known intrinsics, on the camera frame) and L2 against horizon."""
+
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from ..cot.meta_actions import dominant_motion, meta_actions  # noqa: E402
+
+MOTIONS = ("straight", "left", "right", "zigzag")
+METHOD_COLOURS = ("tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
+
+
+def choose_cases(truth: np.ndarray, valid: np.ndarray, horizon: int) -> dict[str, int]:
+    """One sample per motion class (by the ground truth's meta-actions): the longest path of its class."""
+    best: dict[str, tuple[float, int]] = {}
+    for i in np.flatnonzero(valid >= horizon):
+        path = truth[i, :horizon]
+        motion = dominant_motion(meta_actions(path))
+        length = float(np.linalg.norm(np.diff(np.vstack([[0, 0], path]), axis=0), axis=1).sum())
+        if motion not in best or length > best[motion][0]:
+            best[motion] = (length, int(i))
+    return {m: best[m][1] for m in MOTIONS if m in best}
+
+
+def project(points: np.ndarray, camera: dict) -> np.ndarray:
+    """Ground points (x forward, y left, z = 0) -> pixels of a forward pinhole camera at `height_m`."""
+    ahead = points[points[:, 0] > 0.2]
+    u = camera["cx"] - camera["fx"] * ahead[:, 1] / ahead[:, 0]
+    v = camera["cy"] + camera["fy"] * camera["height_m"] / ahead[:, 0]
+    return np.stack([u, v], axis=1)
+
+
+def plot_cases(
+    methods: dict[str, dict[str, np.ndarray]],
+    reference: dict[str, np.ndarray],
+    horizons: list[int],
+    path: Path,
+    camera: dict | None = None,
+    dataset=None,
+) -> None:
+    """History red, ground truth blue, one colour per method; a column per motion class."""
+    horizon = max(horizons)
+    cases = choose_cases(reference["truth"], reference["valid"], horizon)
+    if not cases:
+        horizon = min(horizons)
+        cases = choose_cases(reference["truth"], reference["valid"], horizon)
+    if not cases:
+        return
+    rows = 2 if camera and dataset is not None else 1
+    fig, axes = plt.subplots(rows, len(cases), figsize=(4 * len(cases), 4 * rows), squeeze=False)
+    for col, (motion, i) in enumerate(cases.items()):
+        ax = axes[0, col]
+        history = np.vstack([reference["history"][i], [[0.0, 0.0]]])
+        truth = np.vstack([[0.0, 0.0], reference["truth"][i, :horizon]])
+        ax.plot(-history[:, 1], history[:, 0], "o-", color="tab:red", ms=3, label="history")
+        ax.plot(-truth[:, 1], truth[:, 0], "o-", color="tab:blue", ms=3, label="ground truth")
+        for k, (name, arrays) in enumerate(methods.items()):
+            pred = np.vstack([[0.0, 0.0], arrays[f"pred_{horizon}"][i, :horizon]])
+            ax.plot(
+                -pred[:, 1],
+                pred[:, 0],
+                "o--",
+                color=METHOD_COLOURS[k % len(METHOD_COLOURS)],
+                ms=3,
+                label=name,
+            )
+        ax.set_title(f"{motion} (T={horizon}, frame {int(reference['index'][i])})")
+        ax.set_xlabel("left <- y (m) -> right")
+        ax.set_ylabel("x forward (m)")
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.grid(alpha=0.3)
+        if rows == 2:
+            _draw_on_frame(
+                axes[1, col], dataset, int(reference["index"][i]), camera, reference, methods, i, horizon
+            )
+    axes[0, 0].legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _draw_on_frame(ax, dataset, index, camera, reference, methods, i, horizon) -> None:
+    frame = dataset[index]["observation.images.front"]
+    frame = frame[-1] if frame.ndim == 4 else frame
+    ax.imshow(frame.permute(1, 2, 0).numpy())
+    for points, colour in [
+        (reference["history"][i], "tab:red"),
+        (reference["truth"][i, :horizon], "tab:blue"),
+        *[
+            (arrays[f"pred_{horizon}"][i, :horizon], METHOD_COLOURS[k % len(METHOD_COLOURS)])
+            for k, arrays in enumerate(methods.values())
+        ],
+    ]:
+        pixels = project(points, camera)
+        if len(pixels):
+            ax.plot(pixels[:, 0], pixels[:, 1], "o-", color=colour, ms=2)
+    ax.set_xlim(0, frame.shape[-1])
+    ax.set_ylim(frame.shape[-2], 0)
+    ax.axis("off")
+
+
+def plot_l2_against_horizon(results: list[dict], path: Path) -> None:
+    """L2 (m) against T, one line per method."""
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    for k, r in enumerate(results):
+        pairs = sorted((int(h), row["L2"]) for h, row in r["horizons"].items() if row["L2"] is not None)
+        if pairs:
+            ax.plot(
+                *zip(*pairs, strict=True),
+                "o-",
+                color=METHOD_COLOURS[k % len(METHOD_COLOURS)],
+                label=r["policy"],
+            )
+    ax.set_xlabel("horizon T (steps)")
+    ax.set_ylabel("L2 (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,133 @@
+"""One interface over every method the evaluator compares: AutoTraces, LeRobot chunk policies, baselines."""
+
+import logging
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+from lerobot.utils.import_utils import register_third_party_plugins
+
+from ..geometry import compose_actions
+from .baselines import baseline_prediction
+
+logger = logging.getLogger(__name__)
+
+ACTION_KEY = "action"
+
+
+@dataclass
+class HorizonPrediction:
+    """Predictions of a batch at one horizon T."""
+
+    waypoints: np.ndarray  # (B, T, 2) metres, robot frame at t
+    executed: np.ndarray  # (B,) bool: exactly T points, well formed
+    tokens: np.ndarray  # (B,) tokens generated per response (0 for non-generative methods)
+
+
+class Predictor(ABC):
+    """A method under evaluation."""
+
+    name: str
+    # Delta indices (frames) of the observations it reads; None = the current frame only.
+    observation_delta_indices: list[int] | None = None
+    generates_tokens: bool = False
+
+    @abstractmethod
+    def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
+        """`batch`: observations and task of B samples (no action); one prediction per horizon."""
+
+    def calls_per_batch(self, horizons: list[int]) -> int:
+        """Trajectories produced per sample by one `predict` (one chunk serves every horizon)."""
+        return 1
+
+
+class BaselinePredictor(Predictor):
+    def __init__(self, name: str, history_length: int):
+        self.name = name
+        self.history_length = history_length
+
+    def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
+        state = batch["observation.state"].float().numpy()
+        state = state[:, -1] if state.ndim == 3 else state
+        size = state.shape[0]
+        longest = baseline_prediction(self.name, state, self.history_length, max(horizons))
+        return {
+            h: HorizonPrediction(longest[:, :h], np.ones(size, dtype=bool), np.zeros(size, dtype=int))
+            for h in horizons
+        }
+
+
+class PolicyPredictor(Predictor):
+    """Any LeRobot policy checkpoint whose `action` follows the dataset contract, with its processors."""
+
+    def __init__(self, path: str | Path, device: str = "cpu"):
+        register_third_party_plugins()
+        config = PreTrainedConfig.from_pretrained(path)
+        config.device = device
+        action = config.output_features.get(ACTION_KEY)
+        if action is None or tuple(action.shape) != (3,):
+            shape = None if action is None else tuple(action.shape)
+            raise ValueError(
+                f"{path}: the policy's '{ACTION_KEY}' has shape {shape}; the dataset contract needs (3,) = "
+                "(dx, dy, dyaw) per step, so its output cannot be composed into waypoints."
+            )
+        self.policy = get_policy_class(config.type).from_pretrained(path, config=config)
+        self.policy.eval()
+        self.pre, self.post = make_pre_post_processors(
+            config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}
+        )
+        self.name = config.type if config.type != "autotraces" else f"autotraces-{config.trajectory_mode}"
+        self.config = config
+        self.observation_delta_indices = config.observation_delta_indices
+        self.generates_tokens = config.type == "autotraces" and config.trajectory_mode != "fixed"
+
+    def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
+        if self.config.type == "autotraces":
+            return self._predict_autotraces(batch, horizons)
+        with torch.no_grad():
+            chunk = self.policy.predict_action_chunk(self.pre(dict(batch)))
+            chunk = self.post(chunk).float().cpu()
+        if chunk.ndim != 3 or chunk.shape[-1] != 3:
+            raise ValueError(f"{self.name} returned actions of shape {tuple(chunk.shape)}, not (B, T, 3).")
+        waypoints = compose_actions(chunk)[..., :2].numpy()
+        size = waypoints.shape[0]
+        out = {}
+        for h in horizons:
+            if h > waypoints.shape[1]:
+                raise ValueError(
+                    f"{self.name} predicts {waypoints.shape[1]} steps per chunk; horizon {h} needs {h}."
+                )
+            out[h] = HorizonPrediction(waypoints[:, :h], np.ones(size, dtype=bool), np.zeros(size, dtype=int))
+        return out
+
+    def calls_per_batch(self, horizons: list[int]) -> int:
+        return len(horizons) if self.config.type == "autotraces" else 1
+
+    def _predict_autotraces(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
+        """AutoTraces is asked for each horizon in its prompt (one generation per horizon)."""
+        out = {}
+        size = batch["observation.state"].shape[0]
+        for h in horizons:
+            encoded = self.pre({**batch, "info": {"horizon": torch.full((size,), h)}})
+            prediction = self.policy.predict_trajectory(encoded)
+            out[h] = HorizonPrediction(
+                prediction.waypoints[:, :h].numpy(),
+                prediction.executed.numpy(),
+                prediction.num_tokens.numpy(),
+            )
+        return out
+
+
+def make_predictor(
+    policy_path: str | None, baseline: str | None, history_length: int, device: str
+) -> Predictor:
+    """The method named on the command line: a checkpoint path / hub id, or a built-in baseline."""
+    if (policy_path is None) == (baseline is None):
+        raise ValueError("Give exactly one of --policy.path=CHECKPOINT or --baseline=NAME.")
+    if baseline is not None:
+        return BaselinePredictor(baseline, history_length)
+    return PolicyPredictor(policy_path, device)

@@ -1,0 +1,168 @@
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from lerobot_autotraces.eval.baselines import constant_velocity, goal_line
+from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
+from lerobot_autotraces.eval.metrics import HorizonAccumulator
+from lerobot_autotraces.geometry import compose_actions
+
+BIN = Path(sys.executable).parent
+HORIZON_KEYS = {"L2", "L1", "FDE", "IEAcc", "TPR", "L2@S", "L1@S", "n"}
+
+
+def test_metrics_on_a_hand_computed_case():
+    truth = np.array([[[1.0, 0.0], [2.0, 0.0]], [[1.0, 0.0], [2.0, 0.0]]])
+    predicted = np.array([[[1.0, 3.0], [2.0, 4.0]], [[1.0, 0.0], [2.0, 0.0]]])  # errors 3 and 4 m, then 0
+    acc = HorizonAccumulator(2)
+    acc.add(predicted, truth, np.array([False, True]), np.array([7, 5]))
+    row = acc.summary()
+    assert row["L2"] == pytest.approx((3.5 + 0.0) / 2)
+    assert row["L1"] == pytest.approx((3.5 + 0.0) / 2)  # |dx| + |dy| = 0 + 3, 0 + 4
+    assert row["FDE"] == pytest.approx(2.0)
+    assert row["IEAcc"] == 0.5 and row["TPR"] == 6.0 and row["n"] == 2
+    assert row["L2@S"] == 0.0 and row["L1@S"] == 0.0
+
+
+def test_l1_differs_from_l2_on_diagonal_errors():
+    acc = HorizonAccumulator(1)
+    acc.add(np.array([[[1.0, 1.0]]]), np.zeros((1, 1, 2)), np.array([True]), np.array([0]))
+    row = acc.summary()
+    assert row["L2"] == pytest.approx(np.sqrt(2)) and row["L1"] == pytest.approx(2.0)
+
+
+def test_chunks_compose_into_waypoints():
+    chunk = torch.tensor([[[1.0, 0.0, np.pi / 2], [1.0, 0.0, 0.0], [1.0, 0.0, np.pi / 2]]])
+    waypoints = compose_actions(chunk)[0, :, :2]
+    assert torch.allclose(waypoints, torch.tensor([[1.0, 0.0], [1.0, 1.0], [1.0, 2.0]]), atol=1e-6)
+
+
+def test_baselines():
+    history = np.array([[[-2.0, 0.0], [-1.0, 0.0]]])
+    assert np.allclose(constant_velocity(history, np.array([[5.0, 0.0]]), 3)[0], [[1, 0], [2, 0], [3, 0]])
+    line = goal_line(history, np.array([[0.0, 2.5]]), 4)[0]
+    assert np.allclose(line, [[0, 1], [0, 2], [0, 2.5], [0, 2.5]])
+
+
+def test_baseline_evaluation_writes_the_documented_outputs(sample_dataset_root, tmp_path):
+    metrics = evaluate(
+        EvalConfig(
+            baseline="constant_velocity",
+            dataset=DatasetRef(root=sample_dataset_root),
+            output_dir=str(tmp_path),
+        )
+    )
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    assert on_disk["policy"] == "constant_velocity" and on_disk["dataset"] == sample_dataset_root
+    assert set(on_disk["horizons"]) == {"5", "8", "10"}
+    for row in on_disk["horizons"].values():
+        assert set(row) == HORIZON_KEYS
+        assert isinstance(row["L2"], float) and isinstance(row["n"], int) and row["n"] > 0
+    assert set(on_disk["latency_ms"]) == {"p50", "p95"}
+    assert metrics["horizons"]["10"]["n"] < metrics["horizons"]["5"]["n"]  # needs 10 real future steps
+    assert "| constant_velocity |" in (tmp_path / "metrics.md").read_text()
+    assert (tmp_path / "metrics.csv").read_text().count("constant_velocity") == 3
+    for plot in ("cases.png", "l2_vs_horizon.png"):
+        assert (tmp_path / plot).stat().st_size > 10_000
+
+
+def _lerobot_train(*args: str) -> None:
+    out = subprocess.run(
+        [
+            str(BIN / "lerobot-train"),
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--num_workers=0",
+            "--batch_size=2",
+            *args,
+        ],
+        capture_output=True,
+        text=True,
+        env=dict(os.environ, HF_HUB_OFFLINE="1"),
+        timeout=600,
+    )
+    assert out.returncode == 0, out.stderr[-3000:]
+
+
+@pytest.fixture(scope="module")
+def trained(sample_dataset_root, tmp_path_factory):
+    """Tiny checkpoints of each kind, trained two steps each through stock lerobot-train."""
+    root = tmp_path_factory.mktemp("ckpt")
+    common = [
+        f"--dataset.root={sample_dataset_root}",
+        "--dataset.repo_id=local/sample",
+        "--steps=2",
+        "--save_freq=2",
+    ]
+    runs = {
+        "point": ["--policy.type=autotraces", "--policy.backbone=tiny", "--policy.video_frames=2"],
+        "text": [
+            "--policy.type=autotraces",
+            "--policy.backbone=tiny",
+            "--policy.video_frames=2",
+            "--policy.trajectory_mode=text",
+            "--policy.max_new_tokens=24",
+        ],
+        "fixed": [
+            "--policy.type=autotraces",
+            "--policy.backbone=tiny",
+            "--policy.video_frames=2",
+            "--policy.trajectory_mode=fixed",
+        ],
+        "act": [
+            "--policy.type=act",
+            "--policy.pretrained_backbone_weights=null",
+            "--policy.chunk_size=10",
+            "--policy.n_action_steps=10",
+            "--policy.dim_model=64",
+            "--policy.n_encoder_layers=1",
+            "--policy.n_decoder_layers=1",
+            "--policy.dim_feedforward=128",
+        ],
+    }
+    paths = {}
+    for kind, args in runs.items():
+        _lerobot_train(*args, *common, f"--output_dir={root / kind}")
+        paths[kind] = str(root / kind / "checkpoints" / "last" / "pretrained_model")
+    return paths
+
+
+@pytest.mark.parametrize("kind", ["point", "text", "fixed", "act"])
+def test_evaluator_runs_each_checkpoint_kind(trained, sample_dataset_root, tmp_path, kind):
+    metrics = evaluate(
+        EvalConfig(
+            policy=PolicyRef(path=trained[kind]),
+            dataset=DatasetRef(root=sample_dataset_root),
+            output_dir=str(tmp_path),
+            max_samples=6,
+            batch_size=3,
+        )
+    )
+    for row in metrics["horizons"].values():
+        assert row["n"] > 0 and np.isfinite(row["L2"])
+    if kind == "fixed" or kind == "act":
+        assert metrics["horizons"]["5"]["IEAcc"] == 1.0
+    if kind == "point":
+        assert metrics["generates_tokens"] and metrics["horizons"]["5"]["TPR"] > 0
+    assert metrics["latency_ms"]["p95"] >= metrics["latency_ms"]["p50"] > 0
+
+
+def test_policy_output_outside_the_contract_is_refused(trained, tmp_path):
+    from lerobot_autotraces.eval.predictors import PolicyPredictor
+
+    config_path = Path(trained["act"]) / "config.json"
+    bad = tmp_path / "bad"
+    bad.mkdir()
+    for f in Path(trained["act"]).iterdir():
+        (bad / f.name).write_bytes(f.read_bytes())
+    config = json.loads(config_path.read_text())
+    config["output_features"]["action"]["shape"] = [7]
+    (bad / "config.json").write_text(json.dumps(config))
+    with pytest.raises(ValueError, match=r"\(3,\)"):
+        PolicyPredictor(bad)
