@@ -1,0 +1,65 @@
+import json
+
+from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark
+
+TINY_TRAIN = [
+    "--policy.device=cpu",
+    "--policy.push_to_hub=false",
+    "--batch_size=2",
+    "--steps=2",
+    "--num_workers=0",
+    "--save_freq=2",
+]
+
+
+def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_path):
+    data = DatasetSpec(name="sample", root=sample_dataset_root, repo_id="local/sample")
+    cfg = BenchmarkConfig(
+        name="quick",
+        train_dataset=data,
+        test_datasets=[data],
+        output_dir=str(tmp_path),
+        max_samples=6,
+        batch_size=3,
+        methods=[
+            MethodSpec(
+                name="autotraces-point",
+                train_args=[
+                    "--policy.type=autotraces",
+                    "--policy.backbone=tiny",
+                    "--policy.video_frames=2",
+                    *TINY_TRAIN,
+                ],
+            ),
+            MethodSpec(
+                name="act",
+                train_args=[
+                    "--policy.type=act",
+                    "--policy.pretrained_backbone_weights=null",
+                    "--policy.chunk_size=10",
+                    "--policy.n_action_steps=10",
+                    "--policy.dim_model=64",
+                    "--policy.n_encoder_layers=1",
+                    "--policy.n_decoder_layers=1",
+                    *TINY_TRAIN,
+                ],
+            ),
+            MethodSpec(name="constant_velocity", baseline="constant_velocity"),
+        ],
+    )
+    results = run_benchmark(cfg)
+    rows = results["sample"]
+    assert [r["policy"] for r in rows] == ["autotraces-point", "act", "constant_velocity"]
+    table = (tmp_path / "sample" / "metrics.md").read_text()
+    assert all(f"| {name} |" in table for name in ("autotraces-point", "act", "constant_velocity"))
+    assert (tmp_path / "sample" / "cases.png").stat().st_size > 10_000
+    assert (tmp_path / "sample" / "l2_vs_horizon.png").is_file()
+    assert json.loads((tmp_path / "benchmark.json").read_text())["sample"][1]["policy"] == "act"
+
+    weights = tmp_path / "runs" / "act" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
+    trained_at = weights.stat().st_mtime_ns
+    metrics_file = tmp_path / "eval" / "sample" / "act" / "metrics.json"
+    evaluated_at = metrics_file.stat().st_mtime_ns
+    again = run_benchmark(cfg)
+    assert weights.stat().st_mtime_ns == trained_at and metrics_file.stat().st_mtime_ns == evaluated_at
+    assert again["sample"] == rows
