@@ -1,0 +1,92 @@
+"""Training-step cost of the point modules (BENCHMARKS.md e).
+
+    python benchmarks/training_step.py --backbone=smollm2 --output=outputs/benchmarks/training_step.json
+
+Times one AutoTraces training step (forward + backward: PointEncoder inputs, PointHead L1, CE) against
+the plain backbone's forward + backward with the CE loss on the very same token sequence (same
+length, video and LoRA), so the difference is what the point modules cost.
+"""
+
+import argparse
+import json
+import platform
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+import torch.nn.functional as F
+from decoding import build  # noqa: E402  (same folder)
+from lerobot.utils.collate import lerobot_collate_fn
+
+from lerobot_autotraces.prompt import IGNORE_INDEX
+from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
+
+
+def plain_step(policy, inputs) -> None:
+    """Backbone forward + backward with CE only: token embeddings, video merged, no point modules."""
+    ids = inputs["input_ids"]
+    embeds = policy.backbone.embed(ids)
+    video = policy.backbone.video_embeds(inputs["pixel_values_videos"]).to(embeds.dtype)
+    embeds = embeds.masked_scatter(
+        (ids == policy.backbone.video_token_id)[..., None], video.reshape(-1, video.shape[-1])
+    )
+    mask = inputs["attention_mask"]
+    hidden, _ = policy.backbone.decode(embeds, mask, (mask.cumsum(-1) - 1).clamp(min=0))
+    labels = inputs["labels"][:, 1:]
+    keep = labels != IGNORE_INDEX
+    loss = F.cross_entropy(policy.backbone.logits(hidden[:, :-1][keep]).float(), labels[keep])
+    loss.backward()
+
+
+def autotraces_step(policy, batch) -> None:
+    loss, _ = policy.forward(batch)
+    loss.backward()
+
+
+def timed(fn, repeats: int) -> float:
+    fn()  # warm-up
+    seconds = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        seconds.append(time.perf_counter() - start)
+    return statistics.median(seconds)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
+    parser.add_argument("--backbone", default="smollm2")
+    parser.add_argument("--batch_size", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--output", default="outputs/benchmarks/training_step.json")
+    args = parser.parse_args()
+    torch.manual_seed(0)
+    root = Path(tempfile.mkdtemp()) / "data"
+    write_sample_dataset(SampleDataConfig(output_dir=root, episodes=2, frames=40, use_videos=False))
+    policy, pre, dataset = build(str(root), backbone=args.backbone, train_horizon_range=(10, 10))
+    policy.train()
+    batch = pre(lerobot_collate_fn([dataset[i] for i in range(5, 5 + args.batch_size)]))
+    inputs = policy._model_inputs(batch)
+    full = timed(lambda: (policy.zero_grad(), autotraces_step(policy, batch)), args.repeats)
+    plain = timed(lambda: (policy.zero_grad(), plain_step(policy, inputs)), args.repeats)
+    result = {
+        "backbone": args.backbone,
+        "machine": platform.processor() or platform.machine(),
+        "threads": torch.get_num_threads(),
+        "batch_size": args.batch_size,
+        "sequence_length": int(inputs["input_ids"].shape[1]),
+        "autotraces_step_s": full,
+        "plain_backbone_step_s": plain,
+        "point_module_overhead": full / plain - 1.0,
+    }
+    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.output).write_text(json.dumps(result, indent=2))
+    print(json.dumps(result, indent=2))
+
+
+if __name__ == "__main__":
+    main()
