@@ -1,9 +1,11 @@
-"""What the policy checks of a dataset's navigation metadata (written by the converters)."""
+"""The dataset contract (DESIGN.md): the features and metadata that converters write and policies check."""
 
 import json
 import logging
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from .configuration_autotraces import AutoTracesConfig
 
@@ -11,6 +13,63 @@ logger = logging.getLogger(__name__)
 
 # Written by the converters next to LeRobot's own meta/info.json.
 NAVIGATION_METADATA = Path("meta") / "navigation.json"
+IMAGE_KEY = "observation.images.front"
+# (height, width, channels) of the GNM convention: 160x120 after a centre crop to 4:3.
+IMAGE_SHAPE = (120, 160, 3)
+# The raw odometry pose (x, y, yaw); not `observation.*`, so no policy takes it as an input.
+POSE_KEY = "pose"
+FRAME_CONVENTION = "robot frame at t: x forward, y left, metres; action = SE(2) motion t -> t+1"
+
+
+def contract_features(
+    history_length: int, use_videos: bool, image_shape: tuple[int, int, int] = IMAGE_SHAPE
+) -> dict:
+    """The LeRobotDataset features of the dataset contract."""
+    return {
+        IMAGE_KEY: {
+            "dtype": "video" if use_videos else "image",
+            "shape": tuple(image_shape),
+            "names": ["height", "width", "channels"],
+        },
+        "observation.state": {
+            "dtype": "float32",
+            "shape": (2 * history_length + 2,),
+            "names": [f"{axis}{i}" for i in range(history_length) for axis in "xy"] + ["goal_x", "goal_y"],
+        },
+        "action": {"dtype": "float32", "shape": (3,), "names": ["dx", "dy", "dyaw"]},
+        POSE_KEY: {"dtype": "float32", "shape": (3,), "names": ["x", "y", "yaw"]},
+    }
+
+
+def to_frame(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
+    """World points (..., 2) -> the robot frame of `pose` (..., 3) (x forward, y left); `pose` broadcasts."""
+    cos, sin = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+    d = points - pose[..., :2]
+    return np.stack([cos * d[..., 0] + sin * d[..., 1], -sin * d[..., 0] + cos * d[..., 1]], axis=-1)
+
+
+def write_navigation_metadata(
+    root: str | Path,
+    *,
+    history_length: int,
+    fps: float,
+    goal_horizon_s: float,
+    source: str,
+    robot: str,
+    **extra,
+) -> None:
+    """Record what `observation.state` and `action` mean, for the policy's checks and for readers."""
+    metadata = {
+        "history_length": history_length,
+        "waypoint_spacing_s": 1.0 / fps,
+        "fps": fps,
+        "goal_horizon_s": goal_horizon_s,
+        "source": source,
+        "robot": robot,
+        "frame": FRAME_CONVENTION,
+        **extra,
+    }
+    (Path(root) / NAVIGATION_METADATA).write_text(json.dumps(metadata, indent=2))
 
 
 def read_navigation_metadata(root: str | Path) -> dict[str, Any] | None:

@@ -19,6 +19,7 @@ from .geometry import waypoints_to_actions
 from .point_modules import PointEncoder, PointHead
 from .processor_autotraces import INDEX_KEY, RATIONALE_PREFIX, TRAJECTORY_PREFIX, VIDEO_KEY
 from .prompt import IGNORE_INDEX
+from .rationale import set_training_dataset_root
 from .text_trajectory import parse_trajectory
 from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
 
@@ -54,6 +55,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         apply_dataset_metadata(config, dataset_meta)
+        if getattr(dataset_meta, "root", None) is not None:
+            set_training_dataset_root(dataset_meta.root)
         self.config = config
         backbone = load_backbone(
             config.backbone,

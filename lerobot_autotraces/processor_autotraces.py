@@ -1,5 +1,6 @@
 """AutoTraces processors: rationale extraction, the prompt step (saved in policy_preprocessor.json)."""
 
+import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -22,8 +23,10 @@ from .backbones import load_processor
 from .configuration_autotraces import STATE_KEY, AutoTracesConfig
 from .geometry import compose_actions, split_state
 from .prompt import PromptBuilder
-from .rationale import batch_rationales, load_rationale_table
+from .rationale import batch_rationales, load_rationale_table, training_dataset_root
 from .tokenization import add_trajectory_tokens
+
+logger = logging.getLogger(__name__)
 
 # Model inputs the prompt step adds to the batch: one encoding for trajectories, one for rationales
 # (stage 1), so that a checkpoint's saved step serves both stages.
@@ -47,14 +50,24 @@ class AutoTracesRationaleStep(ProcessorStep):
     """
 
     style: str = "cot"
-    # Root of the training dataset whose rationales are looked up by frame index.
+    # Root of the training dataset whose rationales are looked up by frame index (absolute).
     dataset_root: str | None = None
 
-    _table: dict[int, str] = field(default_factory=dict, init=False, repr=False)
+    _table: dict[int, str] | None = field(default=None, init=False, repr=False)
 
     def __post_init__(self) -> None:
-        if self.dataset_root and Path(self.dataset_root).is_dir():
-            self._table = load_rationale_table(self.dataset_root, self.style)
+        if self.dataset_root:
+            self.dataset_root = str(Path(self.dataset_root).resolve())
+
+    def _lookup_table(self) -> dict[int, str]:
+        """Loaded on first use, from the dataset being trained on in this process when there is one."""
+        if self._table is None:
+            root = training_dataset_root() or (Path(self.dataset_root) if self.dataset_root else None)
+            if root is not None and str(root) != self.dataset_root:
+                logger.info("Rationales are read from %s (the dataset being trained on).", root)
+                self.dataset_root = str(root)
+            self._table = load_rationale_table(root, self.style) if root and root.is_dir() else {}
+        return self._table
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
         data = dict(transition.get(TransitionKey.COMPLEMENTARY_DATA) or {})
@@ -64,7 +77,7 @@ class AutoTracesRationaleStep(ProcessorStep):
             tasks = data.get("task")
             batch_size = len(tasks) if isinstance(tasks, list) else 1
             rationales = batch_rationales(events, persistent, self.style, batch_size)
-        elif self._table and isinstance(index, Tensor):
+        elif isinstance(index, Tensor) and self._lookup_table():
             rationales = [self._table.get(int(i)) for i in index.flatten().tolist()]
         else:
             return transition

@@ -66,4 +66,19 @@ def load_rationale_table(root: str | Path, style: str) -> dict[int, str]:
     return table
 
 
+# Root of the dataset the policy in this process trains on (set by the policy from lerobot-train's
+# dataset metadata). A preprocessor reloaded from a checkpoint (`--policy.path`) keeps the dataset
+# root saved with it; this lets it read the rationales of the dataset actually being trained on.
+_training_dataset_root: Path | None = None
+
+
+def set_training_dataset_root(root: str | Path) -> None:
+    global _training_dataset_root
+    _training_dataset_root = Path(root).resolve()
+
+
+def training_dataset_root() -> Path | None:
+    return _training_dataset_root
+
+
 register_cot_style()

@@ -6,7 +6,6 @@ Each episode drives a chain of straight, left and right arcs; every frame shows 
     autotraces-sample-data --output_dir=data/sample --episodes=8 --frames=40
 """
 
-import json
 import logging
 import math
 from dataclasses import dataclass
@@ -17,12 +16,10 @@ import draccus
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
-from .dataset_contract import NAVIGATION_METADATA
+from .dataset_contract import IMAGE_SHAPE, POSE_KEY, contract_features, to_frame, write_navigation_metadata
 
 logger = logging.getLogger(__name__)
-
-IMAGE_SHAPE = (120, 160, 3)
-POSE_KEY = "pose"
+FOCAL_PX, CAMERA_HEIGHT_M = 80.0, 0.5
 
 
 @dataclass
@@ -47,24 +44,6 @@ class SampleDataConfig:
     use_videos: bool = True
 
 
-def contract_features(history_length: int, use_videos: bool) -> dict:
-    """The LeRobotDataset features of the dataset contract (DESIGN.md)."""
-    return {
-        "observation.images.front": {
-            "dtype": "video" if use_videos else "image",
-            "shape": IMAGE_SHAPE,
-            "names": ["height", "width", "channels"],
-        },
-        "observation.state": {
-            "dtype": "float32",
-            "shape": (2 * history_length + 2,),
-            "names": [f"{axis}{i}" for i in range(history_length) for axis in "xy"] + ["goal_x", "goal_y"],
-        },
-        "action": {"dtype": "float32", "shape": (3,), "names": ["dx", "dy", "dyaw"]},
-        POSE_KEY: {"dtype": "float32", "shape": (3,), "names": ["x", "y", "yaw"]},
-    }
-
-
 def arc_path(rng: np.random.Generator, frames: int, dt: float) -> np.ndarray:
     """(frames, 3) poses of a unicycle driving random straight/left/right arcs at ~1 m/s."""
     poses = np.zeros((frames, 3))
@@ -80,20 +59,13 @@ def arc_path(rng: np.random.Generator, frames: int, dt: float) -> np.ndarray:
     return poses
 
 
-def to_frame(points: np.ndarray, pose: np.ndarray) -> np.ndarray:
-    """World points (..., 2) -> the robot frame of `pose` (x forward, y left)."""
-    cos, sin = math.cos(pose[2]), math.sin(pose[2])
-    d = points - pose[:2]
-    return np.stack([cos * d[..., 0] + sin * d[..., 1], -sin * d[..., 0] + cos * d[..., 1]], axis=-1)
-
-
 def render_road(future: np.ndarray) -> np.ndarray:
     """The road ahead in a pinhole view from 0.5 m height: grey ground, a bright band along `future`."""
     height, width, _ = IMAGE_SHAPE
     image = np.zeros(IMAGE_SHAPE, dtype=np.uint8)
     image[: height // 2] = (170, 200, 230)
     image[height // 2 :] = (70, 90, 70)
-    focal, camera_height = 80.0, 0.5
+    focal, camera_height = FOCAL_PX, CAMERA_HEIGHT_M
     ahead = future[future[:, 0] > 0.3]
     if len(ahead) >= 1:
         pixels = np.stack(
@@ -149,15 +121,21 @@ def write_sample_dataset(cfg: SampleDataConfig) -> LeRobotDataset:
             dataset.add_frame({**frame, "task": "Follow the road to the goal."})
         dataset.save_episode()
     dataset.finalize()
-    metadata = {
-        "history_length": cfg.history_length,
-        "waypoint_spacing_s": 1.0 / cfg.fps,
-        "goal_horizon_s": cfg.goal_horizon_s,
-        "source": "sample",
-        "robot": "unicycle",
-        "frame": "robot frame at t: x forward, y left, metres; action = SE(2) motion t -> t+1",
-    }
-    (Path(cfg.output_dir) / NAVIGATION_METADATA).write_text(json.dumps(metadata, indent=2))
+    write_navigation_metadata(
+        cfg.output_dir,
+        history_length=cfg.history_length,
+        fps=cfg.fps,
+        goal_horizon_s=cfg.goal_horizon_s,
+        source="sample",
+        robot="unicycle",
+        camera={
+            "fx": FOCAL_PX,
+            "fy": FOCAL_PX,
+            "cx": IMAGE_SHAPE[1] / 2,
+            "cy": IMAGE_SHAPE[0] / 2,
+            "height_m": CAMERA_HEIGHT_M,
+        },
+    )
     return dataset
 
 

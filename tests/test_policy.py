@@ -289,7 +289,7 @@ def test_stage1_sample_without_rationale(sample_dataset_root):
     assert torch.isfinite(loss)
 
 
-def test_rationales_are_looked_up_by_frame_index(tmp_path):
+def test_rationales_are_looked_up_by_frame_index(tmp_path, monkeypatch):
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -302,9 +302,33 @@ def test_rationales_are_looked_up_by_frame_index(tmp_path):
         pa.table({"index": [0, 1, 2], "language_events": rows}), tmp_path / "data/chunk-000/file-000.parquet"
     )
     assert load_rationale_table(tmp_path, "cot") == {0: "first", 2: "third"}
+    monkeypatch.setattr("lerobot_autotraces.rationale._training_dataset_root", None)  # no policy trains here
     step = AutoTracesRationaleStep(dataset_root=str(tmp_path))
     from lerobot.processor import TransitionKey
     from lerobot.processor.converters import create_transition
 
     out = step(create_transition(complementary_data={"index": torch.tensor([2, 1, 0]), "task": ["a"] * 3}))
     assert out[TransitionKey.COMPLEMENTARY_DATA][RATIONALE_KEY] == ["third", None, "first"]
+
+
+def test_the_dataset_being_trained_on_wins_over_the_saved_root(tmp_path, monkeypatch):
+    """A stage-1 checkpoint's preprocessor, reloaded for a run on another dataset, reads the new one."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from lerobot_autotraces.processor_autotraces import RATIONALE_KEY, AutoTracesRationaleStep
+    from lerobot_autotraces.rationale import set_training_dataset_root
+
+    for name, text in (("old", "old rationale"), ("new", "new rationale")):
+        (tmp_path / name / "data" / "chunk-000").mkdir(parents=True)
+        table = pa.table({"index": [0], "language_events": [[_cot_row(text)]]})
+        pq.write_table(table, tmp_path / name / "data/chunk-000/file-000.parquet")
+    monkeypatch.setattr("lerobot_autotraces.rationale._training_dataset_root", None)
+    set_training_dataset_root(tmp_path / "new")
+    step = AutoTracesRationaleStep(dataset_root=str(tmp_path / "old"))
+    from lerobot.processor import TransitionKey
+    from lerobot.processor.converters import create_transition
+
+    out = step(create_transition(complementary_data={"index": torch.tensor([0]), "task": ["a"]}))
+    assert out[TransitionKey.COMPLEMENTARY_DATA][RATIONALE_KEY] == ["new rationale"]
+    assert step.get_config()["dataset_root"] == str((tmp_path / "new").resolve())

@@ -32,18 +32,27 @@ def _heading_along(points: np.ndarray, arc: np.ndarray, at: np.ndarray) -> np.nd
     return headings[segment]
 
 
+def _path(waypoints: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The path from the robot (origin) through `waypoints`, without repeated points, and its arc length."""
+    points = np.concatenate([np.zeros((1, 2)), np.asarray(waypoints, dtype=np.float64).reshape(-1, 2)])
+    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
+    points = points[np.concatenate([[True], step > 1e-9])]
+    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    return points, arc
+
+
+def _label_centres(total: float, config: MetaActionConfig) -> np.ndarray:
+    count = max(1, int(round(total / config.segment_m)))
+    return (np.arange(count) + 0.5) * total / count
+
+
 def meta_actions(waypoints: np.ndarray, config: MetaActionConfig = MetaActionConfig()) -> list[str]:
     """Labels along `waypoints` (N, 2), robot frame at t; the path starts at the robot (origin)."""
-    points = np.concatenate([np.zeros((1, 2)), np.asarray(waypoints, dtype=np.float64)])
-    step = np.linalg.norm(np.diff(points, axis=0), axis=1)
-    keep = np.concatenate([[True], step > 1e-9])
-    points = points[keep]
-    arc = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+    points, arc = _path(waypoints)
     total = arc[-1]
     if total < config.min_length_m or len(points) < 2:
         return [STRAIGHT]
-    count = max(1, int(round(total / config.segment_m)))
-    centres = (np.arange(count) + 0.5) * total / count
+    centres = _label_centres(total, config)
     start = np.clip(centres - config.window_m / 2, 0.0, total)
     end = np.clip(centres + config.window_m / 2, 0.0, total)
     turned = _heading_along(points, arc, end - 1e-9) - _heading_along(points, arc, start)
@@ -52,6 +61,16 @@ def meta_actions(waypoints: np.ndarray, config: MetaActionConfig = MetaActionCon
         LEFT if k > config.curvature_threshold else RIGHT if k < -config.curvature_threshold else STRAIGHT
         for k in curvature
     ]
+
+
+def label_positions(waypoints: np.ndarray, config: MetaActionConfig = MetaActionConfig()) -> np.ndarray:
+    """(len(labels), 2) points where each label of `meta_actions(waypoints, config)` sits (to draw it)."""
+    points, arc = _path(waypoints)
+    total = arc[-1]
+    if total < config.min_length_m or len(points) < 2:
+        return points[-1:].copy()
+    centres = _label_centres(total, config)
+    return np.stack([np.interp(centres, arc, points[:, 0]), np.interp(centres, arc, points[:, 1])], axis=-1)
 
 
 def run_length(labels: list[str]) -> str:

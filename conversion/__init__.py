@@ -1,0 +1,1 @@
+"""Converters from SCAND (ROS1 bags), GoStanford / GNM folders and RECON (HDF5) to LeRobotDataset v3."""

@@ -1,0 +1,71 @@
+"""A split's dataset: its shards merged with LeRobot's `aggregate_datasets`, then the navigation metadata,
+the episode provenance and the dataset card.
+
+LeRobot appends each source to a growing destination file (re-muxing videos, rewriting parquet), so one
+call over thousands of shards slows down as files grow. Shards are therefore merged FAN_IN at a time, in
+a tree whose levels run in parallel on the worker pool; episode order is kept.
+"""
+
+import json
+import shutil
+from concurrent.futures import Executor
+from pathlib import Path
+from typing import Any
+
+from lerobot.datasets.aggregate import aggregate_datasets
+from lerobot.datasets.io_utils import load_info, write_info
+
+from lerobot_autotraces.dataset_contract import write_navigation_metadata
+
+from .dataset_card import write_dataset_card
+
+# Datasets merged per aggregate_datasets call.
+FAN_IN = 32
+EPISODE_SOURCES = Path("meta") / "episode_sources.jsonl"
+
+
+def aggregate_and_remove(sources: list[Path], root: Path, repo_id: str) -> Path:
+    """Merge `sources` into `root` in order, then delete them (they are this run's temporary datasets)."""
+    aggregate_datasets([f"part/{s.name}" for s in sources], repo_id, roots=sources, aggr_root=root)
+    for source in sources:
+        shutil.rmtree(source)
+    return root
+
+
+def merge_shards(shards: list[Path], root: Path, repo_id: str, pool: Executor | None) -> None:
+    level, depth = list(shards), 0
+    while len(level) > FAN_IN:
+        groups = [level[i : i + FAN_IN] for i in range(0, len(level), FAN_IN)]
+        targets = [root.parent / f"{root.name}.merge{depth}-{j:05d}" for j in range(len(groups))]
+        ids = [f"part/{target.name}" for target in targets]
+        level = list((pool.map if pool else map)(aggregate_and_remove, groups, targets, ids))
+        depth += 1
+    aggregate_and_remove(level, root, repo_id)
+
+
+def finish_split(
+    root: Path,
+    repo_id: str,
+    entries: list[tuple[dict[str, Any], Path]],
+    navigation: dict[str, Any],
+    pool: Executor | None,
+) -> dict[str, Any]:
+    """Write the split dataset at `root` from the (report entry, shard) pairs of its recordings."""
+    converted = [(entry, shard) for entry, shard in entries if entry["status"] == "converted"]
+    merge_shards([shard for _, shard in converted], root, repo_id, pool)
+    robot = ",".join(sorted({entry["robot"] for entry, _ in converted}))
+    info = load_info(root)
+    info.robot_type = robot  # shards carry none: LeRobot merges only equal robot types
+    write_info(info, root)
+    sources = [
+        {"recording": entry["name"], "path": entry["path"], "robot": entry["robot"], **segment}
+        for entry, _ in converted
+        for segment in entry["segments"]
+    ]
+    lines = [json.dumps({"episode_index": i, **source}) for i, source in enumerate(sources)]
+    (root / EPISODE_SOURCES).write_text("\n".join(lines) + "\n")
+    navigation = {**navigation, "robot": robot}
+    write_navigation_metadata(root, **navigation)
+    counts = {"recordings": len(converted), "episodes": info.total_episodes, "frames": info.total_frames}
+    write_dataset_card(root, repo_id, navigation, counts)
+    return {"written": True, "repo_id": repo_id, "robot": robot, **counts}

@@ -1,0 +1,67 @@
+"""Atomic output: build in `OUT.partial-<pid>` next to OUT, move the splits and then the report into place.
+
+The report is written last, so OUT holds a complete conversion exactly when OUT/conversion_report.json
+exists. A killed run leaves only its partial folder (removed by the next run once its process is
+gone) or, if killed while moving, splits without a report (replaced by the next run).
+"""
+
+import logging
+import os
+import shutil
+from pathlib import Path
+
+from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
+
+from .errors import ConversionError
+from .splits import SPLITS
+
+logger = logging.getLogger(__name__)
+
+REPORT_FILE = "conversion_report.json"
+_PARTIAL = ".partial-"
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def begin(out: Path, overwrite: bool) -> Path:
+    """Check OUT, remove stale partial folders of dead runs, and create this run's partial folder."""
+    for stale in out.parent.glob(f"{out.name}{_PARTIAL}*"):
+        pid = stale.name.rpartition(_PARTIAL)[2]
+        if pid.isdigit() and int(pid) != os.getpid() and _running(int(pid)):
+            raise ConversionError(
+                f"another conversion (pid {pid}) is writing {stale}; wait for it or stop it"
+            )
+        logger.info("Removing %s, left by an interrupted run", stale)
+        shutil.rmtree(stale)
+    if (out / REPORT_FILE).exists() and not overwrite:
+        raise ConversionError(f"{out} already holds a conversion; pass --overwrite=true to replace it")
+    for split in SPLITS:
+        existing = out / split
+        if existing.exists() and not overwrite and not (existing / NAVIGATION_METADATA).is_file():
+            raise ConversionError(
+                f"{existing} exists and is not a conversion output; choose another --output_dir"
+            )
+    partial = out.parent / f"{out.name}{_PARTIAL}{os.getpid()}"
+    partial.mkdir(parents=True)
+    return partial
+
+
+def publish(partial: Path, out: Path) -> None:
+    """Move the splits built in `partial`, then its report, into OUT (old splits and report replaced)."""
+    out.mkdir(parents=True, exist_ok=True)
+    (out / REPORT_FILE).unlink(missing_ok=True)
+    for split in SPLITS:
+        if (out / split).exists():
+            shutil.rmtree(out / split)
+        if (partial / split).exists():
+            os.replace(partial / split, out / split)
+    os.replace(partial / REPORT_FILE, out / REPORT_FILE)
+    shutil.rmtree(partial)
