@@ -24,7 +24,6 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from lerobot.utils.collate import lerobot_collate_fn
 
 from lerobot_autotraces import AutoTracesConfig
-from lerobot_autotraces.generation import generate
 from lerobot_autotraces.geometry import compose_actions
 from lerobot_autotraces.processor_autotraces import AutoTracesPromptStep
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
@@ -77,19 +76,7 @@ def decode(policy, inputs, answers) -> float:
     """Seconds for one batched, KV-cached decoding of exactly the answers' tokens."""
     model_inputs = policy._model_inputs(inputs)
     start = time.perf_counter()
-    generate(
-        decode=policy.backbone.decode,
-        logits=forced_logits(policy, answers),
-        embed=policy.backbone.embed,
-        point_encoder=policy.point_encoder,
-        point_head=policy.point_head,
-        inputs_embeds=policy.input_embeddings(model_inputs),
-        attention_mask=model_inputs["attention_mask"],
-        token_ids=policy.token_ids,
-        eos_token_id=policy.tokenizer.eos_token_id,
-        banned_token_ids=[],
-        max_new_tokens=max(len(a) for a in answers),
-    )
+    policy.decode_tokens(model_inputs, max(len(a) for a in answers), logits=forced_logits(policy, answers))
     return time.perf_counter() - start
 
 

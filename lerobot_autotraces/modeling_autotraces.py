@@ -14,7 +14,7 @@ from torch import Tensor, nn
 from .backbones import load_backbone
 from .configuration_autotraces import AutoTracesConfig
 from .dataset_contract import apply_dataset_metadata
-from .generation import TrajectoryPrediction, generate, hold_last, point_answer_executed
+from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold_last, point_answer_executed
 from .geometry import waypoints_to_actions
 from .point_modules import PointEncoder, PointHead
 from .processor_autotraces import INDEX_KEY, RATIONALE_PREFIX, TRAJECTORY_PREFIX, VIDEO_KEY
@@ -239,16 +239,13 @@ class AutoTracesPolicy(PreTrainedPolicy):
         ids = [self.backbone.video_token_id, self.backbone.image_token_id]
         return [i for i in ids if i is not None]
 
-    @torch.no_grad()
-    def predict_trajectory(self, batch: dict) -> TrajectoryPrediction:
-        """Waypoints for each sample at the horizon its prompt asks for, with execution flags."""
-        inputs = self._model_inputs(batch)
-        horizons = inputs["horizon"].cpu()
-        if self.config.trajectory_mode == "fixed":
-            return self._predict_fixed(inputs, horizons)
-        result = generate(
+    def decode_tokens(
+        self, inputs: dict[str, Tensor], max_new_tokens: int, allow_points: bool = True, logits=None
+    ) -> GeneratedSequences:
+        """The KV-cached loop on this policy's modules; `logits` replaces the text head (benchmarks)."""
+        return generate(
             decode=self.backbone.decode,
-            logits=self.backbone.logits,
+            logits=logits or self.backbone.logits,
             embed=self.backbone.embed,
             point_encoder=self.point_encoder,
             point_head=self.point_head,
@@ -257,9 +254,18 @@ class AutoTracesPolicy(PreTrainedPolicy):
             token_ids=self.token_ids,
             eos_token_id=self.tokenizer.eos_token_id,
             banned_token_ids=self._banned_tokens(),
-            max_new_tokens=self.max_new_tokens,
-            allow_points=self.config.trajectory_mode == "point",
+            max_new_tokens=max_new_tokens,
+            allow_points=allow_points,
         )
+
+    @torch.no_grad()
+    def predict_trajectory(self, batch: dict) -> TrajectoryPrediction:
+        """Waypoints for each sample at the horizon its prompt asks for, with execution flags."""
+        inputs = self._model_inputs(batch)
+        horizons = inputs["horizon"].cpu()
+        if self.config.trajectory_mode == "fixed":
+            return self._predict_fixed(inputs, horizons)
+        result = self.decode_tokens(inputs, self.max_new_tokens, self.config.trajectory_mode == "point")
         eos = self.tokenizer.eos_token_id
         waypoints = torch.zeros(len(horizons), int(horizons.max()), 2)
         executed = torch.zeros(len(horizons), dtype=torch.bool)
@@ -294,20 +300,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def generate_rationale(self, batch: dict) -> list[str]:
         """Stage-1 text: a rationale from the video, history and goal of each sample."""
         inputs = self._model_inputs(batch, RATIONALE_PREFIX)
-        result = generate(
-            decode=self.backbone.decode,
-            logits=self.backbone.logits,
-            embed=self.backbone.embed,
-            point_encoder=self.point_encoder,
-            point_head=self.point_head,
-            inputs_embeds=self.input_embeddings(inputs),
-            attention_mask=inputs["attention_mask"],
-            token_ids=self.token_ids,
-            eos_token_id=self.tokenizer.eos_token_id,
-            banned_token_ids=self._banned_tokens(),
-            max_new_tokens=self.config.max_rationale_tokens,
-            allow_points=False,
-        )
+        result = self.decode_tokens(inputs, self.config.max_rationale_tokens, allow_points=False)
         return [self.tokenizer.decode(t, skip_special_tokens=True).strip() for t in result.tokens]
 
     @torch.no_grad()

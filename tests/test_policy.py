@@ -141,22 +141,8 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
 
 def _last_tokens(policy, batch):
     """Re-run the generation loop to get raw tokens and points (the policy keeps only the result)."""
-    from lerobot_autotraces.generation import generate
-
     inputs = policy._model_inputs(batch)
-    result = generate(
-        decode=policy.backbone.decode,
-        logits=policy.backbone.logits,
-        embed=policy.backbone.embed,
-        point_encoder=policy.point_encoder,
-        point_head=policy.point_head,
-        inputs_embeds=policy.input_embeddings(inputs),
-        attention_mask=inputs["attention_mask"],
-        token_ids=policy.token_ids,
-        eos_token_id=policy.tokenizer.eos_token_id,
-        banned_token_ids=policy._banned_tokens(),
-        max_new_tokens=policy.max_new_tokens,
-    )
+    result = policy.decode_tokens(inputs, policy.max_new_tokens)
     return list(zip(result.tokens, result.points, strict=True))
 
 
