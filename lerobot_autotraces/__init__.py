@@ -1,7 +1,21 @@
-"""AutoTraces for LeRobot: autoregressive vision-language-trajectory prediction with `<point>` tokens."""
+"""AutoTraces for LeRobot: autoregressive vision-language-trajectory prediction with `<point>` tokens.
 
-from .configuration_autotraces import AutoTracesConfig
-from .modeling_autotraces import AutoTracesPolicy
-from .processor_autotraces import make_autotraces_pre_post_processors
+The policy classes load on first use, so the world and converter workers that import this package's
+sub-modules do not pay for torch and transformers at start-up.
+"""
 
-__all__ = ["AutoTracesConfig", "AutoTracesPolicy", "make_autotraces_pre_post_processors"]
+from importlib import import_module
+
+_EXPORTS = {
+    "AutoTracesConfig": ".configuration_autotraces",
+    "AutoTracesPolicy": ".modeling_autotraces",
+    "make_autotraces_pre_post_processors": ".processor_autotraces",
+}
+
+__all__ = list(_EXPORTS)
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        return getattr(import_module(_EXPORTS[name], __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

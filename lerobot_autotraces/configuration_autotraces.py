@@ -76,6 +76,9 @@ class AutoTracesConfig(PreTrainedConfig):
     point_num_frequencies: int = 32
     # Longest wavelength of the sinusoidal encoding, in metres.
     point_max_wavelength: float = 200.0
+    # Add each waypoint's time step and the answer waypoints still to come to its PointEncoder input,
+    # so the LLM closes an answer after exactly T points; False = the paper's coordinates-only encoder.
+    point_time_encoding: bool = True
     # Hidden width of the PointEncoder MLP.
     point_encoder_hidden: int = 1024
     # Hidden width of the PointHead MLP.

@@ -55,10 +55,13 @@ class DemoScale:
     act_steps: int
     video_frames: int
     eval_samples: int
+    # Peak learning rate of every AutoTraces run (the paper's 2e-5 / 2e-4 need far more steps).
+    learning_rate: float
 
 
-FULL = DemoScale("smollm2", 12, 3, 40, 160, 100, 600, 4, 32)
-QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8)
+# Stage 1 + stage 2 of `point` and the `text` baseline get about the same CPU time (~5 min each).
+FULL = DemoScale("smollm2", 12, 3, 16, 140, 64, 240, 4, 24, 1e-3)
+QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3)
 
 
 def _lerobot_args(steps: int, batch_size: int = 4) -> list[str]:
@@ -76,6 +79,7 @@ def _lerobot_args(steps: int, batch_size: int = 4) -> list[str]:
 def _autotraces_args(scale: DemoScale, steps: int) -> list[str]:
     return [
         *_lerobot_args(steps, batch_size=2),
+        f"--policy.optimizer_lr={scale.learning_rate}",
         f"--policy.backbone={scale.backbone}",
         f"--policy.video_frames={scale.video_frames}",
     ]
@@ -174,6 +178,7 @@ def run(cfg: DemoConfig) -> Path:
             train_args=[
                 f"--policy.path={stage1_checkpoint}",
                 "--policy.stage=2",
+                f"--policy.optimizer_lr={scale.learning_rate}",
                 *_lerobot_args(scale.stage2_steps, batch_size=2),
             ],
         ),
@@ -211,7 +216,8 @@ def run(cfg: DemoConfig) -> Path:
         methods=methods,
         output_dir=str(cfg.output_dir / "benchmark"),
         max_samples=scale.eval_samples,
-        batch_size=8,
+        # One batch per horizon: a cached decoding step costs about the same for 1 or 24 samples on CPU.
+        batch_size=scale.eval_samples,
     )
     results = stage("train + evaluate", run_benchmark, suite)
     report = write_report(cfg, scale, suite, results, timings)
@@ -255,7 +261,9 @@ def write_report(
         "# AutoTraces demo report",
         "",
         f"Backbone `{scale.backbone}`; stage 1 {scale.stage1_steps} steps, stage 2 {scale.stage2_steps} "
-        f"steps, text baseline {scale.text_steps} steps, ACT {scale.act_steps} steps; "
+        f"steps, text baseline {scale.text_steps} steps (peak learning rate {scale.learning_rate:g}, "
+        "batch 2), "
+        f"ACT {scale.act_steps} steps (batch 8); "
         f"{scale.train_episodes} training episodes of the {TRAIN_FAMILIES} scene families; evaluation on "
         f"up to {scale.eval_samples} samples of a held-out split and of the held-out `{HELD_OUT_FAMILY}` "
         "family.",

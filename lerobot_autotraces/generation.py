@@ -6,6 +6,7 @@ from dataclasses import dataclass
 import torch
 from torch import Tensor
 
+from .point_modules import answer_point_times
 from .tokenization import TrajectoryTokenIds
 
 
@@ -39,17 +40,21 @@ def generate(
     decode: Callable,
     logits: Callable[[Tensor], Tensor],
     embed: Callable[[Tensor], Tensor],
-    point_encoder: Callable[[Tensor], Tensor],
+    point_encoder: Callable[[Tensor, Tensor, Tensor], Tensor],
     point_head: Callable[[Tensor], Tensor],
     inputs_embeds: Tensor,
     attention_mask: Tensor,
+    horizons: Tensor,
     token_ids: TrajectoryTokenIds,
     eos_token_id: int,
     banned_token_ids: list[int],
     max_new_tokens: int,
     allow_points: bool = True,
 ) -> GeneratedSequences:
-    """Prefill once on a left-padded batch, then one cached step per token until EOS or the cap."""
+    """Prefill once on a left-padded batch, then one cached step per token until EOS or the cap.
+
+    `horizons` are the requested T per sample: each fed-back point carries its step and countdown.
+    """
     batch_size = inputs_embeds.shape[0]
     device = inputs_embeds.device
     position_ids = (attention_mask.cumsum(-1) - 1).clamp(min=0)
@@ -61,6 +66,8 @@ def generate(
     tokens: list[list[int]] = [[] for _ in range(batch_size)]
     points: list[list[Tensor]] = [[] for _ in range(batch_size)]
     finished = torch.zeros(batch_size, dtype=torch.bool, device=device)
+    horizons = horizons.to(device)
+    points_so_far = torch.zeros(batch_size, dtype=torch.long, device=device)
     for _ in range(max_new_tokens):
         step_logits = logits(last_hidden).float()
         if banned:
@@ -77,9 +84,10 @@ def generate(
             break
         step_embeds = embed(next_token[:, None])
         if xy is not None:
-            step_embeds = torch.where(
-                is_point[:, None, None], point_encoder(xy)[:, None].to(step_embeds), step_embeds
-            )
+            points_so_far += is_point.long()
+            times, known = answer_point_times(points_so_far, horizons)
+            encoded = point_encoder(xy, times, known)[:, None].to(step_embeds)
+            step_embeds = torch.where(is_point[:, None, None], encoded, step_embeds)
         attention_mask = torch.cat([attention_mask, attention_mask.new_ones(batch_size, 1)], dim=1)
         hidden, cache = decode(
             step_embeds, attention_mask, next_position, past_key_values=cache, use_cache=True

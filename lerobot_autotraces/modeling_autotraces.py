@@ -73,7 +73,11 @@ class AutoTracesPolicy(PreTrainedPolicy):
         self.vlm = self._wrap_with_lora(backbone)
         hidden = backbone.hidden_size
         self.point_encoder = PointEncoder(
-            hidden, config.point_encoder_hidden, config.point_num_frequencies, config.point_max_wavelength
+            hidden,
+            config.point_encoder_hidden,
+            config.point_num_frequencies,
+            config.point_max_wavelength,
+            longest_answer=config.max_horizon if config.point_time_encoding else None,
         )
         self.point_head = PointHead(hidden, config.point_head_hidden)
         # Input embedding of the `fixed` mode's placeholders (one learned query, UrbanGPT-style).
@@ -153,7 +157,9 @@ class AutoTracesPolicy(PreTrainedPolicy):
         embeds = self.backbone.embed(input_ids)
         point_mask = inputs["point_input_mask"]
         if bool(point_mask.any()):
-            encoded = self.point_encoder(inputs["point_values"]).to(embeds.dtype)
+            encoded = self.point_encoder(
+                inputs["point_values"], inputs["point_times"], inputs["point_times_known"]
+            ).to(embeds.dtype)
             embeds = torch.where(point_mask[..., None], encoded, embeds)
         placeholders = (input_ids == self.token_ids.point) & ~point_mask
         if self.config.trajectory_mode == "fixed" and bool(placeholders.any()):
@@ -251,6 +257,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
             point_head=self.point_head,
             inputs_embeds=self.input_embeddings(inputs),
             attention_mask=inputs["attention_mask"],
+            horizons=inputs["horizon"],
             token_ids=self.token_ids,
             eos_token_id=self.tokenizer.eos_token_id,
             banned_token_ids=self._banned_tokens(),

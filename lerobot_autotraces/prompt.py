@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 from transformers import PreTrainedTokenizerBase
 
+from .point_modules import answer_point_times
 from .text_trajectory import format_point, format_trajectory
 from .tokenization import POINT_END_TOKEN, POINT_START_TOKEN, POINT_TOKEN, TrajectoryTokenIds
 
@@ -23,6 +24,10 @@ class EncodedPrompt:
     # (S, 2) waypoint fed as input embedding at positions where point_input_mask is set.
     point_values: Tensor
     point_input_mask: Tensor
+    # (S, 2) time step (relative to t) and answer waypoints still to come of each fed waypoint.
+    point_times: Tensor
+    # (S, 2) which of the two apply (the goal has neither, a history waypoint no countdown).
+    point_times_known: Tensor
     # (S, 2) waypoint the PointHead must decode from the hidden state at positions where target_mask is set.
     point_targets: Tensor
     target_mask: Tensor
@@ -115,10 +120,15 @@ class PromptBuilder:
         point_input_mask = torch.zeros(length, dtype=torch.bool)
         point_targets = torch.zeros(length, 2)
         target_mask = torch.zeros(length, dtype=torch.bool)
+        times, times_known = self._point_times(len(history), len(answer_points))
+        point_times = torch.zeros(length, 2)
+        point_times_known = torch.zeros(length, 2, dtype=torch.bool)
         fed = known_points + answer_points
-        for position, value in zip(point_positions, fed, strict=False):
+        for j, (position, value) in enumerate(zip(point_positions, fed, strict=False)):
             point_values[position] = value
             point_input_mask[position] = True
+            point_times[position] = times[j]
+            point_times_known[position] = times_known[j]
         if stage == 2 and self.mode == "point":
             for position, value in zip(point_positions[len(known_points) :], answer_points, strict=True):
                 point_targets[position - 1] = value
@@ -128,8 +138,29 @@ class PromptBuilder:
                 point_targets[position] = value
                 target_mask[position] = True
         return EncodedPrompt(
-            input_ids, labels, point_values, point_input_mask, point_targets, target_mask, horizon
+            input_ids,
+            labels,
+            point_values,
+            point_input_mask,
+            point_times,
+            point_times_known,
+            point_targets,
+            target_mask,
+            horizon,
         )
+
+    @staticmethod
+    def _point_times(history: int, answer: int) -> tuple[Tensor, Tensor]:
+        """Timing of the fed waypoints in prompt order: history (t-L..t-1), goal, answer."""
+        steps = torch.arange(-history, 0, dtype=torch.float)
+        history_times = torch.stack([steps, torch.zeros(history)], dim=-1)
+        history_known = torch.tensor([[True, False]]).expand(history, 2)
+        answer_times, answer_known = answer_point_times(
+            torch.arange(1, answer + 1), torch.full((answer,), answer)
+        )
+        times = torch.cat([history_times, torch.zeros(1, 2), answer_times])
+        known = torch.cat([history_known, torch.zeros(1, 2, dtype=torch.bool), answer_known])
+        return times, known
 
     def collate(self, samples: list[EncodedPrompt]) -> dict[str, Tensor]:
         """Left-pad a batch so every sample's last prompt token sits at the same position."""
@@ -143,6 +174,8 @@ class PromptBuilder:
             "labels": torch.full((len(samples), length), IGNORE_INDEX, dtype=torch.long),
             "point_values": torch.zeros(len(samples), length, 2),
             "point_input_mask": torch.zeros(len(samples), length, dtype=torch.bool),
+            "point_times": torch.zeros(len(samples), length, 2),
+            "point_times_known": torch.zeros(len(samples), length, 2, dtype=torch.bool),
             "point_targets": torch.zeros(len(samples), length, 2),
             "target_mask": torch.zeros(len(samples), length, dtype=torch.bool),
             "horizon": torch.tensor([s.horizon for s in samples], dtype=torch.long),
@@ -154,6 +187,8 @@ class PromptBuilder:
             batch["labels"][row, start:] = torch.tensor(s.labels)
             batch["point_values"][row, start:] = s.point_values
             batch["point_input_mask"][row, start:] = s.point_input_mask
+            batch["point_times"][row, start:] = s.point_times
+            batch["point_times_known"][row, start:] = s.point_times_known
             batch["point_targets"][row, start:] = s.point_targets
             batch["target_mask"][row, start:] = s.target_mask
         return batch

@@ -76,6 +76,25 @@ def test_point_targets_are_the_composed_action_chunk(point_setup):
     assert all(low <= h <= high for h in horizons) or horizons[1] <= 1  # index 22 is near its episode end
 
 
+def test_fed_points_carry_step_and_countdown(point_setup):
+    policy, pre, _, dataset = point_setup
+    batch = pre(raw_batch(dataset, [5]))
+    fed = batch["autotraces.trajectory.point_input_mask"][0]
+    times = batch["autotraces.trajectory.point_times"][0][fed]
+    known = batch["autotraces.trajectory.point_times_known"][0][fed]
+    history, horizon = policy.config.history_length, int(batch["autotraces.trajectory.horizon"][0])
+    assert len(times) == history + 1 + horizon
+    # History t-L..t-1 has a step and no countdown; the goal has neither.
+    assert times[:history, 0].tolist() == list(range(-history, 0))
+    assert known[:history].tolist() == [[True, False]] * history and not known[history].any()
+    # Answer point k of T: step k, T - k still to come, so the last one reads 0.
+    answer = times[history + 1 :]
+    assert answer[:, 0].tolist() == list(range(1, horizon + 1))
+    assert answer[:, 1].tolist() == list(range(horizon - 1, -1, -1)) and known[history + 1 :].all()
+    with pytest.raises(ValueError, match="timing"):
+        policy.point_encoder(torch.zeros(1, 2))
+
+
 def test_padded_actions_never_become_targets(point_setup):
     _, pre, _, dataset = point_setup
     last_of_episode = dataset.meta.episodes["dataset_to_index"][0] - 2
@@ -112,17 +131,29 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
                 torch.zeros(len(tokens), dtype=torch.bool),
             ]
         )
+        times = torch.cat([batch["autotraces.trajectory.point_times"][i][mask], torch.zeros(len(tokens), 2)])
+        known = torch.cat(
+            [
+                batch["autotraces.trajectory.point_times_known"][i][mask],
+                torch.zeros(len(tokens), 2, dtype=torch.bool),
+            ]
+        )
         gen_point_positions = [
             mask.sum().item() + k for k, t in enumerate(tokens) if t == policy.token_ids.point
         ]
-        for position, value in zip(gen_point_positions, points, strict=True):
+        for k, (position, value) in enumerate(zip(gen_point_positions, points, strict=True), start=1):
             values[position] = value
             fed[position] = True
+            # The k-th generated point of a T-point answer: step k, T - k still to come.
+            times[position] = torch.tensor([k, horizons[i] - k], dtype=torch.float)
+            known[position] = True
         inputs = {
             "input_ids": ids,
             "attention_mask": torch.ones_like(ids),
             "point_values": values[None],
             "point_input_mask": fed[None],
+            "point_times": times[None],
+            "point_times_known": known[None],
             "pixel_values_videos": batch["autotraces.pixel_values_videos"][i : i + 1],
         }
         with torch.no_grad():
