@@ -6,7 +6,7 @@ Every response is decoded as a correct one would be: the answer's tokens (those 
 trajectory of real samples) are forced step by step through the real KV-cached loop, so an untrained
 model costs exactly what a trained one that executes correctly costs. Measures (a) tokens per
 response, (b) decode latency per trajectory, (c) cached step time against T and against recomputing
-without the cache, (d) throughput against batch size.
+without the cache, (d) throughput against batch size (trajectories per second at T = 10).
 """
 
 import argparse
@@ -141,10 +141,10 @@ def main() -> None:
             inputs, _ = prompt_and_answers(pre, dataset, indices[:1], 20)
             cached, recomputed = step_times(policy, inputs, 20)
             results["steps"] = {"cached_s": cached, "recomputed_s": recomputed}
-            for batch_size in (1, 2, 4, 8):
-                inputs, answers = prompt_and_answers(pre, dataset, indices[:batch_size], 10)
-                seconds = statistics.median(decode(policy, inputs, answers) for _ in range(args.repeats))
-                results["throughput"][batch_size] = batch_size / seconds
+        for batch_size in (1, 2, 4, 8):
+            inputs, answers = prompt_and_answers(pre, dataset, indices[:batch_size], 10)
+            seconds = statistics.median(decode(policy, inputs, answers) for _ in range(args.repeats))
+            results["throughput"].setdefault(mode, {})[batch_size] = batch_size / seconds
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(results, indent=2))
     print(json.dumps(results, indent=2))

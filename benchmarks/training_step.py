@@ -45,14 +45,16 @@ def autotraces_step(policy, batch) -> None:
     loss.backward()
 
 
-def timed(fn, repeats: int) -> float:
-    fn()  # warm-up
-    seconds = []
+def interleaved(first, second, repeats: int) -> tuple[list[float], list[float]]:
+    """Seconds of `first` and `second` run alternately, so load changes hit both alike."""
+    first(), second()  # warm-up
+    times: tuple[list[float], list[float]] = ([], [])
     for _ in range(repeats):
-        start = time.perf_counter()
-        fn()
-        seconds.append(time.perf_counter() - start)
-    return statistics.median(seconds)
+        for fn, out in ((first, times[0]), (second, times[1])):
+            start = time.perf_counter()
+            fn()
+            out.append(time.perf_counter() - start)
+    return times
 
 
 def main() -> None:
@@ -61,7 +63,7 @@ def main() -> None:
     )
     parser.add_argument("--backbone", default="smollm2")
     parser.add_argument("--batch_size", type=int, default=2)
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=7)
     parser.add_argument("--output", default="outputs/benchmarks/training_step.json")
     args = parser.parse_args()
     torch.manual_seed(0)
@@ -71,8 +73,13 @@ def main() -> None:
     policy.train()
     batch = pre(lerobot_collate_fn([dataset[i] for i in range(5, 5 + args.batch_size)]))
     inputs = policy._model_inputs(batch)
-    full = timed(lambda: (policy.zero_grad(), autotraces_step(policy, batch)), args.repeats)
-    plain = timed(lambda: (policy.zero_grad(), plain_step(policy, inputs)), args.repeats)
+    full_s, plain_s = interleaved(
+        lambda: (policy.zero_grad(), autotraces_step(policy, batch)),
+        lambda: (policy.zero_grad(), plain_step(policy, inputs)),
+        args.repeats,
+    )
+    full, plain = statistics.median(full_s), statistics.median(plain_s)
+    pair_overheads = [f / p - 1.0 for f, p in zip(full_s, plain_s, strict=True)]
     result = {
         "backbone": args.backbone,
         "machine": platform.processor() or platform.machine(),
@@ -82,6 +89,9 @@ def main() -> None:
         "autotraces_step_s": full,
         "plain_backbone_step_s": plain,
         "point_module_overhead": full / plain - 1.0,
+        "point_module_overhead_per_pair": pair_overheads,
+        "autotraces_steps_s": full_s,
+        "plain_backbone_steps_s": plain_s,
     }
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=2))

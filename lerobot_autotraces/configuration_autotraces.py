@@ -76,6 +76,8 @@ class AutoTracesConfig(PreTrainedConfig):
     point_num_frequencies: int = 32
     # Longest wavelength of the sinusoidal encoding, in metres.
     point_max_wavelength: float = 200.0
+    # Shortest wavelength, in metres: finer features only encode the noise of fed-back predictions.
+    point_min_wavelength: float = 0.5
     # Add each waypoint's time step and the answer waypoints still to come to its PointEncoder input,
     # so the LLM closes an answer after exactly T points; False = the paper's coordinates-only encoder.
     point_time_encoding: bool = True
@@ -106,6 +108,10 @@ class AutoTracesConfig(PreTrainedConfig):
 
     # Peak learning rate; None = the paper's per stage (2e-5 stage 1, 2e-4 stage 2).
     optimizer_lr: float | None = None
+    # Learning-rate multiplier of the text head and the new token rows, which start untrained.
+    optimizer_text_head_lr_scale: float = 1.0
+    # Learning-rate multiplier of the PointEncoder, PointHead and `fixed` query (randomly initialised).
+    optimizer_point_modules_lr_scale: float = 1.0
     # AdamW weight decay.
     optimizer_weight_decay: float = 0.0
     # Gradient clipping norm.

@@ -1,7 +1,7 @@
 """`autotraces-demo`: the whole product on a laptop CPU, offline, with a report to look at.
 
     autotraces-demo --output_dir=outputs/demo            # SmolLM2-135M backbone, under 20 min on 2 cores
-    autotraces-demo --output_dir=outputs/demo --quick    # tiny backbone, a few steps (CI)
+    autotraces-demo --output_dir=outputs/demo --quick=true  # tiny backbone, a few steps (CI)
 
 Synthetic world (SCAND-style ROS1 bags) -> autotraces-convert -> autotraces-annotate (offline
 geometric rationales) -> stage 1 -> stage 2 (stock lerobot-train) -> the text baseline, ACT and
@@ -59,9 +59,18 @@ class DemoScale:
     learning_rate: float
 
 
-# Stage 1 + stage 2 of `point` and the `text` baseline get about the same CPU time (~5 min each).
-FULL = DemoScale("smollm2", 12, 3, 16, 140, 64, 240, 4, 24, 1e-3)
+# Stage 1 + stage 2 of `point` and the `text` baseline get about the same CPU time (~4-5 min each).
+FULL = DemoScale("smollm2", 10, 3, 16, 100, 40, 100, 4, 16, 1e-3)
 QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3)
+
+# Stage 2 on a short budget: the parts that start untrained (new token rows, text head, point modules)
+# learn faster, and the L1 term is scaled down so that its gradients in the shared LoRA weights do not
+# drown the cross-entropy that closes each answer after exactly T points.
+SHORT_BUDGET_STAGE2 = [
+    "--policy.optimizer_text_head_lr_scale=10",
+    "--policy.optimizer_point_modules_lr_scale=3",
+    "--policy.point_loss_weight=0.2",
+]
 
 
 def _lerobot_args(steps: int, batch_size: int = 4) -> list[str]:
@@ -179,6 +188,7 @@ def run(cfg: DemoConfig) -> Path:
                 f"--policy.path={stage1_checkpoint}",
                 "--policy.stage=2",
                 f"--policy.optimizer_lr={scale.learning_rate}",
+                *SHORT_BUDGET_STAGE2,
                 *_lerobot_args(scale.stage2_steps, batch_size=2),
             ],
         ),

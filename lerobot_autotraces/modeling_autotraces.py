@@ -77,6 +77,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
             config.point_encoder_hidden,
             config.point_num_frequencies,
             config.point_max_wavelength,
+            config.point_min_wavelength,
             longest_answer=config.max_horizon if config.point_time_encoding else None,
         )
         self.point_head = PointHead(hidden, config.point_head_hidden)
@@ -228,8 +229,26 @@ class AutoTracesPolicy(PreTrainedPolicy):
             "use --policy.lora_r, --policy.lora_alpha, --policy.lora_dropout, --policy.lora_target_modules."
         )
 
-    def get_optim_params(self) -> list[nn.Parameter]:
-        return [p for p in self.parameters() if p.requires_grad]
+    def get_optim_params(self) -> list[dict]:
+        """Three groups (LoRA and vision; text head and new token rows; point modules), each at its rate."""
+        cfg = self.config
+        scales = {"backbone": 1.0, "text_head": cfg.optimizer_text_head_lr_scale}
+        scales["point_modules"] = cfg.optimizer_point_modules_lr_scale
+        groups: dict[str, list[nn.Parameter]] = {name: [] for name in scales}
+        for name, param in self.named_parameters():
+            if not param.requires_grad:
+                continue
+            if name.startswith(("point_encoder.", "point_head.", "point_query")):
+                groups["point_modules"].append(param)
+            elif ".lm_head." in name or "trainable_tokens" in name:
+                groups["text_head"].append(param)
+            else:
+                groups["backbone"].append(param)
+        return [
+            {"params": params, "lr": cfg.learning_rate * scales[name]}
+            for name, params in groups.items()
+            if params
+        ]
 
     # ----- inference ----------------------------------------------------------------------------
 

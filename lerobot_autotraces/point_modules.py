@@ -9,7 +9,7 @@ from torch import Tensor, nn
 class SinusoidalPointEncoding(nn.Module):
     """Transformer-style sin/cos features of each coordinate at geometric wavelengths (no parameters)."""
 
-    def __init__(self, num_frequencies: int, max_wavelength: float, min_wavelength: float = 0.01):
+    def __init__(self, num_frequencies: int, max_wavelength: float, min_wavelength: float):
         super().__init__()
         exponents = torch.linspace(0.0, 1.0, num_frequencies)
         wavelengths = min_wavelength * (max_wavelength / min_wavelength) ** exponents
@@ -64,10 +64,11 @@ class PointEncoder(nn.Module):
         mlp_hidden: int,
         num_frequencies: int,
         max_wavelength: float,
+        min_wavelength: float,
         longest_answer: int | None = None,
     ):
         super().__init__()
-        self.encoding = SinusoidalPointEncoding(num_frequencies, max_wavelength)
+        self.encoding = SinusoidalPointEncoding(num_frequencies, max_wavelength, min_wavelength)
         self.time_encoding = WaypointTimeEncoding(longest_answer) if longest_answer else None
         in_features = self.encoding.out_features + (
             self.time_encoding.out_features if self.time_encoding is not None else 0

@@ -18,7 +18,7 @@ def point_setup(sample_dataset_root):
 def _overfit(policy, pre, dataset, indices, steps=60, lr=3e-3):
     """A few optimiser steps on one batch so that greedy decoding emits `<point>` structure."""
     policy.train()
-    optimizer = torch.optim.AdamW(policy.get_optim_params(), lr=lr)
+    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=lr)
     raw = raw_batch(dataset, indices)
     for _ in range(steps):
         loss, _ = policy.forward(pre(dict(raw)))
@@ -47,6 +47,24 @@ def test_only_lora_heads_and_new_rows_train(point_setup):
     )
     frozen_embed = [n for n, p in policy.named_parameters() if "embed_tokens" in n and not p.requires_grad]
     assert frozen_embed, "the original embedding rows stay frozen"
+
+
+def test_optimizer_groups_cover_each_trainable_parameter_once(sample_dataset_root):
+    policy, *_ = build(
+        sample_dataset_root,
+        optimizer_lr=1e-3,
+        optimizer_text_head_lr_scale=10,
+        optimizer_point_modules_lr_scale=3,
+    )
+    groups = policy.get_optim_params()
+    grouped = [id(p) for g in groups for p in g["params"]]
+    trainable = [id(p) for p in policy.parameters() if p.requires_grad]
+    assert sorted(grouped) == sorted(trainable)
+    names = {id(p): n for n, p in policy.named_parameters()}
+    rate = {names[id(p)]: g["lr"] for g in groups for p in g["params"]}
+    assert rate["point_head.mlp.2.weight"] == pytest.approx(3e-3)
+    assert all(v == pytest.approx(1e-2) for n, v in rate.items() if "lm_head" in n or "trainable_tokens" in n)
+    assert all(v == pytest.approx(1e-3) for n, v in rate.items() if "lora_A" in n)
 
 
 def test_forward_returns_loss_components_as_floats(point_setup):

@@ -23,6 +23,7 @@ from lerobot.datasets import LeRobotDataset
 from ..dataset_contract import read_navigation_metadata
 from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
 from .plots import plot_cases, plot_l2_against_horizon
+from .predictors import PolicyPredictor, Predictor
 from .report import write_tables
 
 logger = logging.getLogger(__name__)
@@ -104,14 +105,19 @@ def train_method(method: MethodSpec, train: DatasetSpec, run_dir: Path) -> Path:
 
 
 def evaluate_method(
-    method: MethodSpec, checkpoint: Path | None, test: DatasetSpec, cfg: BenchmarkConfig
-) -> dict:
-    """Evaluate one method on one test set unless its metrics.json exists."""
-    out = Path(cfg.output_dir) / "eval" / test.name / method.name
-    if (out / "metrics.json").is_file():
-        return json.loads((out / "metrics.json").read_text())
-    return evaluate(
-        EvalConfig(
+    method: MethodSpec, checkpoint: Path | None, tests: list[DatasetSpec], cfg: BenchmarkConfig
+) -> list[dict]:
+    """Evaluate one method on each test set whose metrics.json is missing, loading its model once."""
+    predictor: Predictor | None = None
+    results = []
+    for test in tests:
+        out = Path(cfg.output_dir) / "eval" / test.name / method.name
+        if (out / "metrics.json").is_file():
+            results.append(json.loads((out / "metrics.json").read_text()))
+            continue
+        if predictor is None and checkpoint is not None:
+            predictor = PolicyPredictor(checkpoint, cfg.device)
+        eval_cfg = EvalConfig(
             policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
             baseline=method.baseline,
             dataset=DatasetRef(root=test.root, repo_id=test.repo_id),
@@ -122,7 +128,8 @@ def evaluate_method(
             device=cfg.device,
             name=method.name,
         )
-    )
+        results.append(evaluate(eval_cfg, predictor))
+    return results
 
 
 def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
@@ -139,9 +146,10 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         checkpoints[method.name] = train_method(
             method, cfg.train_dataset, Path(cfg.output_dir) / "runs" / method.name
         )
+    per_method = [evaluate_method(m, checkpoints[m.name], cfg.test_datasets, cfg) for m in cfg.methods]
     results: dict[str, list[dict]] = {}
-    for test in cfg.test_datasets:
-        results[test.name] = [evaluate_method(m, checkpoints[m.name], test, cfg) for m in cfg.methods]
+    for t, test in enumerate(cfg.test_datasets):
+        results[test.name] = [rows[t] for rows in per_method]
         out = Path(cfg.output_dir) / test.name
         out.mkdir(parents=True, exist_ok=True)
         write_tables(results[test.name], out)

@@ -88,15 +88,19 @@ def _history_length(meta: LeRobotDatasetMetadata) -> int:
     return meta.features["observation.state"]["shape"][0] // 2 - 1
 
 
-def evaluate(cfg: EvalConfig) -> dict:
-    """Run the evaluation and write every output; returns the metrics.json content."""
+def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
+    """Run the evaluation and write every output; returns the metrics.json content.
+
+    `predictor` reuses a loaded model (a suite evaluates one checkpoint on several test sets).
+    """
     if not cfg.dataset.root:
         raise ValueError("--dataset.root=TEST_DATASET is required.")
     meta = LeRobotDatasetMetadata(cfg.dataset.repo_id, root=cfg.dataset.root)
     if "observation.state" not in meta.features or "action" not in meta.features:
         raise ValueError(f"{cfg.dataset.root} is not in the AutoTraces dataset contract (state and action).")
     history_length = _history_length(meta)
-    predictor = make_predictor(cfg.policy.path, cfg.baseline, history_length, cfg.device)
+    if predictor is None:
+        predictor = make_predictor(cfg.policy.path, cfg.baseline, history_length, cfg.device)
     name = cfg.name or predictor.name
     horizons = cfg.all_horizons
     dataset = LeRobotDataset(

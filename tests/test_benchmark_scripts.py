@@ -1,0 +1,40 @@
+"""The speed benchmark scripts run end to end and write the figures BENCHMARKS.md is filled from."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
+
+
+def _run(script: str, *args: str) -> None:
+    result = subprocess.run(
+        [sys.executable, str(BENCHMARKS / script), "--backbone=tiny", *args],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        env=dict(os.environ, HF_HUB_OFFLINE="1"),
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+
+
+def test_decoding_benchmark_measures_correct_responses(tmp_path):
+    out = tmp_path / "decoding.json"
+    _run("decoding.py", "--repeats=1", f"--output={out}")
+    result = json.loads(out.read_text())
+    # A correct point answer is <point_start> <point>xT <point_end> EOS.
+    assert result["tpr"]["point"] == {str(t): t + 3 for t in (5, 10, 15, 20)}
+    assert all(result["tpr"]["text"][str(t)] > t + 3 for t in (5, 10, 15, 20))
+    assert set(result["latency_s"]) == {"point", "text"} and set(result["throughput"]) == {"point", "text"}
+    assert set(result["throughput"]["point"]) == {"1", "2", "4", "8"}
+    assert len(result["steps"]["cached_s"]) == len(result["steps"]["recomputed_s"]) == 20
+
+
+def test_training_step_benchmark_pairs_both_steps(tmp_path):
+    out = tmp_path / "training_step.json"
+    _run("training_step.py", "--repeats=2", f"--output={out}")
+    result = json.loads(out.read_text())
+    assert len(result["autotraces_steps_s"]) == len(result["plain_backbone_steps_s"]) == 2
+    assert result["sequence_length"] > 0 and result["autotraces_step_s"] > 0
