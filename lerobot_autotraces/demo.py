@@ -59,7 +59,8 @@ class DemoScale:
     learning_rate: float
 
 
-# Stage 1 + stage 2 of `point` and the `text` baseline get about the same CPU time (~4-5 min each).
+# Sized for 20 minutes on 2 cores (measured 15 min 43 s). The `text` baseline's steps are longer (history
+# and answers written as digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2.
 FULL = DemoScale("smollm2", 10, 3, 16, 100, 40, 100, 4, 16, 1e-3)
 QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3)
 

@@ -56,12 +56,12 @@ def plot_cases(
         ax = axes[0, col]
         history = np.vstack([reference["history"][i], [[0.0, 0.0]]])
         truth = np.vstack([[0.0, 0.0], reference["truth"][i, :horizon]])
-        ax.plot(-history[:, 1], history[:, 0], "o-", color="tab:red", ms=3, label="history")
-        ax.plot(-truth[:, 1], truth[:, 0], "o-", color="tab:blue", ms=3, label="ground truth")
+        ax.plot(history[:, 1], history[:, 0], "o-", color="tab:red", ms=3, label="history")
+        ax.plot(truth[:, 1], truth[:, 0], "o-", color="tab:blue", ms=3, label="ground truth")
         for k, (name, arrays) in enumerate(methods.items()):
             pred = np.vstack([[0.0, 0.0], arrays[f"pred_{horizon}"][i, :horizon]])
             ax.plot(
-                -pred[:, 1],
+                pred[:, 1],
                 pred[:, 0],
                 "o--",
                 color=METHOD_COLOURS[k % len(METHOD_COLOURS)],
@@ -69,6 +69,8 @@ def plot_cases(
                 label=name,
             )
         ax.set_title(f"{motion} (T={horizon}, frame {int(reference['index'][i])})")
+        # y points left: invert the axis so the plot reads as seen from above, facing forward.
+        ax.invert_xaxis()
         ax.set_xlabel("left <- y (m) -> right")
         ax.set_ylabel("x forward (m)")
         ax.set_aspect("equal", adjustable="datalim")
