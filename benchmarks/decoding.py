@@ -130,6 +130,7 @@ def main() -> None:
         policy, pre, dataset = build(str(root), backbone=args.backbone, trajectory_mode=mode)
         policy.eval()
         for horizon in HORIZONS:
+            print(f"{mode}: latency at T = {horizon}", flush=True)
             inputs, answers = prompt_and_answers(pre, dataset, indices[:1], horizon)
             _, all_answers = prompt_and_answers(pre, dataset, indices, horizon)
             results["tpr"].setdefault(mode, {})[horizon] = statistics.mean(len(a) for a in all_answers)
@@ -142,11 +143,13 @@ def main() -> None:
             cached, recomputed = step_times(policy, inputs, 20)
             results["steps"] = {"cached_s": cached, "recomputed_s": recomputed}
         for batch_size in (1, 2, 4, 8):
+            print(f"{mode}: throughput at batch {batch_size}", flush=True)
             inputs, answers = prompt_and_answers(pre, dataset, indices[:batch_size], 10)
             seconds = statistics.median(decode(policy, inputs, answers) for _ in range(args.repeats))
             results["throughput"].setdefault(mode, {})[batch_size] = batch_size / seconds
-    Path(args.output).parent.mkdir(parents=True, exist_ok=True)
-    Path(args.output).write_text(json.dumps(results, indent=2))
+        # Written after each mode, so an interrupted run keeps what it measured.
+        Path(args.output).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.output).write_text(json.dumps(results, indent=2))
     print(json.dumps(results, indent=2))
 
 
