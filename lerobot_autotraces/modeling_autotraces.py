@@ -158,10 +158,13 @@ class AutoTracesPolicy(PreTrainedPolicy):
         embeds = self.backbone.embed(input_ids)
         point_mask = inputs["point_input_mask"]
         if bool(point_mask.any()):
+            # Only the `<point>` positions are encoded, not every position of the batch.
             encoded = self.point_encoder(
-                inputs["point_values"], inputs["point_times"], inputs["point_times_known"]
+                inputs["point_values"][point_mask],
+                inputs["point_times"][point_mask],
+                inputs["point_times_known"][point_mask],
             ).to(embeds.dtype)
-            embeds = torch.where(point_mask[..., None], encoded, embeds)
+            embeds = embeds.masked_scatter(point_mask[..., None], encoded)
         placeholders = (input_ids == self.token_ids.point) & ~point_mask
         if self.config.trajectory_mode == "fixed" and bool(placeholders.any()):
             embeds = torch.where(placeholders[..., None], self.point_query.to(embeds.dtype), embeds)
