@@ -25,11 +25,27 @@ def robot_frame_states(poses: np.ndarray, history_length: int, goal_steps: int) 
 
 
 def step_actions(poses: np.ndarray) -> np.ndarray:
-    """`action` (K, 3): the SE(2) motion (dx, dy, dyaw) from t to t+1 in the frame at t; zero at the end."""
-    actions = np.zeros((len(poses), 3))
-    actions[:-1, :2] = to_frame(poses[1:, :2], poses[:-1])
-    actions[:-1, 2] = wrap_angle(poses[1:, 2] - poses[:-1, 2])
+    """`action` (K-1, 3): the SE(2) motion (dx, dy, dyaw) from pose t to pose t+1 in the frame at t.
+
+    One row fewer than poses: the last pose only ends the motion before it, so no action is invented
+    for it (a zero row would read as a real "stand still" target to stock ACT / Diffusion).
+    """
+    actions = np.empty((max(len(poses) - 1, 0), 3))
+    actions[:, :2] = to_frame(poses[1:, :2], poses[:-1])
+    actions[:, 2] = wrap_angle(poses[1:, 2] - poses[:-1, 2])
     return actions.astype(np.float32)
+
+
+def segment_frames(
+    poses: np.ndarray, history_length: int, goal_steps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The K-1 frames of a segment of K poses: (`observation.state`, `action`, `pose`) rows.
+
+    States and goals are computed from all K poses (a goal may be the final pose); the final pose is
+    not a frame of its own: it is where the last frame's action ends.
+    """
+    states = robot_frame_states(poses, history_length, goal_steps)[:-1]
+    return states, step_actions(poses), poses[:-1].astype(np.float32)
 
 
 def crop_and_resize(image: np.ndarray, width: int, height: int) -> np.ndarray:

@@ -1,4 +1,4 @@
-"""`autotraces-convert`: raw navigation recordings -> OUT/train and OUT/test LeRobotDatasets in the contract.
+"""`autotraces-convert`: raw navigation recordings -> OUT/train, OUT/val and OUT/test LeRobotDatasets.
 
     autotraces-convert --source=scand --raw_dir=raw/scand --output_dir=data/scand --workers=8
 
@@ -46,21 +46,23 @@ class ConvertConfig:
     source: str
     # Folder of raw recordings, searched recursively (or a single bag / HDF5 file / trajectory folder).
     raw_dir: Path
-    # Output folder: OUT/train, OUT/test (LeRobotDatasets) and OUT/conversion_report.json.
+    # Output folder: OUT/train, OUT/val, OUT/test (LeRobotDatasets) and OUT/conversion_report.json.
     output_dir: Path
     # Output frames per second, one waypoint per frame (LeRobot stores fps as a whole number).
     fps: float = 1.0
     # Past waypoints L in observation.state.
     history: int = 8
-    # The goal is the position this many seconds ahead, clamped to the episode end.
-    goal_horizon_s: float = 10.0
+    # Goal: the position this many seconds ahead, clamped to the episode end (a destination, not a target).
+    goal_horizon_s: float = 30.0
     # Output image WIDTHxHEIGHT; frames are centre-cropped to its aspect (4:3 for the default) first.
     image_size: str = "160x120"
     # Share of recordings (split groups) in the test split when no split file is given.
     test_fraction: float = 0.1
+    # Share of recordings (split groups) in the validation split; with --split_file, of its train groups.
+    val_fraction: float = 0.1
     # GNM traj_names.txt listing the test recordings, or a GNM split folder with {train,test}/traj_names.txt.
     split_file: Path | None = None
-    # Seed of the random train/test split.
+    # Seed of the random train/val/test split.
     seed: int = 0
     # Worker processes, each converting one recording at a time into its own shard.
     workers: int = 1
@@ -68,7 +70,7 @@ class ConvertConfig:
     on_error: str = "skip"
     # Store frames as MP4 video (true) or as PNG images (false).
     use_videos: bool = True
-    # Dataset id; the splits are <repo_id>_train and <repo_id>_test (default: local/<source>).
+    # Dataset id; the splits are <repo_id>_train, <repo_id>_val and <repo_id>_test (default: local/<source>).
     repo_id: str | None = None
     # Frame rate of GNM folders and RECON files, which store no clock: 4 Hz as GNM (RECON's is unconfirmed).
     native_fps: float | None = None
@@ -76,7 +78,7 @@ class ConvertConfig:
     pair_tolerance_s: float = 0.1
     # Odometry faster than this is a jump and splits the segment (metres per second).
     max_speed_mps: float = 5.0
-    # Segments with fewer frames are dropped.
+    # Segments that would write fewer frames are dropped (K poses write K-1 frames; the last ends a motion).
     min_segment_frames: int = 10
     # Replace a complete conversion already in output_dir.
     overwrite: bool = False
@@ -101,6 +103,8 @@ class ConvertConfig:
             "--history must be >= 0": self.history >= 0,
             "--goal_horizon_s must be >= 0": self.goal_horizon_s >= 0,
             "--test_fraction must be in [0, 1)": 0 <= self.test_fraction < 1,
+            "--val_fraction must be in [0, 1)": 0 <= self.val_fraction < 1,
+            "--test_fraction + --val_fraction must be < 1": self.test_fraction + self.val_fraction < 1,
             "--workers must be >= 1": self.workers >= 1,
             "--pair_tolerance_s must be >= 0": self.pair_tolerance_s >= 0,
             "--max_speed_mps must be > 0": self.max_speed_mps > 0,
@@ -120,6 +124,11 @@ class ConvertConfig:
         return self.repo_id or f"local/{self.source}"
 
     @property
+    def goal_steps(self) -> int:
+        """Frames between t and its goal (before the clamp to the episode end)."""
+        return round(self.goal_horizon_s * int(self.fps))
+
+    @property
     def native_rate(self) -> float:
         return DEFAULT_NATIVE_FPS if self.native_fps is None else self.native_fps
 
@@ -128,7 +137,7 @@ class ConvertConfig:
         return ShardSettings(
             sampling=SamplingSettings(fps, self.pair_tolerance_s, self.max_speed_mps),
             history_length=self.history,
-            goal_steps=round(self.goal_horizon_s * fps),
+            goal_steps=self.goal_steps,
             image_size=self.width_height,
             use_videos=self.use_videos,
             min_segment_frames=self.min_segment_frames,
@@ -152,7 +161,8 @@ def _fault(entry: dict[str, Any]) -> str | None:
         reason = entry["faults"][0] + (f" (and {more} more)" if more else "")
     else:
         return None
-    return reason if entry["path"] and entry["path"] in reason else f"{entry['name']}: {reason}"
+    named = (entry["path"] and entry["path"] in reason) or reason.startswith(f"{entry['name']}: ")
+    return reason if named else f"{entry['name']}: {reason}"
 
 
 def _unlisted(recording: Recording, split_file: Path | None) -> dict[str, Any]:
@@ -214,6 +224,7 @@ def _navigation(cfg: ConvertConfig, split: str) -> dict[str, Any]:
         "history_length": cfg.history,
         "fps": int(cfg.fps),
         "goal_horizon_s": cfg.goal_horizon_s,
+        "goal_horizon_steps": cfg.goal_steps,
         "source": cfg.source,
         "image_size": cfg.image_size,
         "split": split,
@@ -227,13 +238,34 @@ def _split(
     results: dict[int, dict[str, Any]],
     listed: list[str | None] | None,
 ) -> dict[int, str]:
-    """The split of each converted recording: from the split file, or drawn among the converted ones
-    (so that --test_fraction counts usable recordings and a broken file cannot empty the test split)."""
+    """The split of each converted recording, drawn among the converted ones (so that the fractions count
+    usable recordings and a broken file cannot empty a split): test and val, or, with a split file, its
+    test and val from the converted recordings it puts in train."""
     converted = [i for i, entry in results.items() if entry["status"] == "converted"]
-    if listed is not None:
-        return {i: listed[i] for i in converted}
-    drawn = assign_splits([recordings[i] for i in converted], cfg.test_fraction, cfg.seed)
-    return dict(zip(converted, drawn, strict=True))
+    if listed is None:
+        drawn = assign_splits(
+            [recordings[i] for i in converted], cfg.test_fraction, cfg.seed, val_fraction=cfg.val_fraction
+        )
+        return dict(zip(converted, drawn, strict=True))
+    splits = {i: str(listed[i]) for i in converted}
+    train = [i for i in converted if splits[i] == "train"]
+    drawn = assign_splits([recordings[i] for i in train], 0.0, cfg.seed, val_fraction=cfg.val_fraction)
+    return splits | dict(zip(train, drawn, strict=True))
+
+
+def _empty_reason(cfg: ConvertConfig, split: str, splits: dict[int, str]) -> str:
+    """Why a split got no converted recording, for the log."""
+    counts = ", ".join(f"{sum(s == name for s in splits.values())} {name}" for name in SPLITS)
+    if cfg.split_file is not None and split != "val":
+        return f"converted recordings: {counts}; {cfg.split_file} puts none of them in {split}"
+    if split == "train":
+        return f"converted recordings: {counts}"
+    fraction = cfg.val_fraction if split == "val" else cfg.test_fraction
+    if not fraction:
+        return f"converted recordings: {counts}; --{split}_fraction=0"
+    pool = "of the split file's train recordings" if cfg.split_file is not None else "recordings"
+    option = f"--{split}_fraction={fraction:g}"
+    return f"converted recordings: {counts}; too few {pool} for {option} (train keeps one)"
 
 
 def _write_splits(
@@ -249,7 +281,9 @@ def _write_splits(
     for split in SPLITS:
         members = [(files[i], root) for i, root in shards.items() if splits.get(i) == split]
         if not any(entry["status"] == "converted" for entry, _ in members):
-            logger.warning("No recording of the %s split converted: OUT/%s is not written", split, split)
+            if splits:
+                reason = _empty_reason(cfg, split, splits)
+                logger.warning("The %s split is empty: OUT/%s is not written (%s)", split, split, reason)
             continue
         repo_id = f"{cfg.dataset_repo_id}_{split}"
         written[split] = finish_split(partial / split, repo_id, members, _navigation(cfg, split), pool)
@@ -257,7 +291,7 @@ def _write_splits(
 
 
 def convert(cfg: ConvertConfig, recordings: list[Recording] | None = None) -> dict[str, Any]:
-    """Convert `cfg.raw_dir` (or the given readers) into OUT/train and OUT/test; returns the report.
+    """Convert `cfg.raw_dir` (or the given readers) into OUT/train, OUT/val and OUT/test; returns the report.
 
     Raises ConversionError for unusable options or input, and for the first fault under --on_error=fail;
     OUT is then left as it was.

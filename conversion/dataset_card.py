@@ -35,23 +35,27 @@ SOURCE_INFO = {
 def _description(source: str, split: str, navigation: dict[str, Any], counts: dict[str, int]) -> str:
     info = SOURCE_INFO.get(source, {"title": source})
     L, fps, horizon = navigation["history_length"], navigation["fps"], navigation["goal_horizon_s"]
+    goal = f"the goal {horizon} s ({navigation['goal_horizon_steps']} frames) ahead, or the episode's end"
     settings = "\n".join(f"- `{key}`: `{value}`" for key, value in navigation["conversion"].items())
     return f"""The **{split}** split of {info["title"]}, converted to the AutoTraces navigation contract by
 `autotraces-convert` (AutoTraces for LeRobot). The source dataset's license and terms of use apply.
 
 {counts["recordings"]} source recordings, {counts["episodes"]} episodes (one per continuous segment),
-{counts["frames"]} frames at {fps} Hz; robot(s): {navigation["robot"]}. Train and test are split by source
-recording, never by segment; `meta/episode_sources.jsonl` maps every episode to its file and time span.
+{counts["frames"]} frames at {fps} Hz; robot(s): {navigation["robot"]}. Train, val and test are split by
+source recording, never by segment; `meta/episode_sources.jsonl` maps every episode to its file and time
+span (`end_s`: the final pose, where the last frame's motion ends).
 
 | key | shape | meaning |
 |---|---|---|
 | `observation.images.front` | {navigation["image_size"]} RGB | front camera, centre-cropped to 4:3, resized |
-| `observation.state` | ({2 * L + 2},) | waypoints t-{L}..t-1, then the goal {horizon} s ahead (or the end) |
-| `action` | (3,) | (dx, dy, dyaw): the motion from t to t+1 (zero at the last frame) |
+| `observation.state` | ({2 * L + 2},) | waypoints t-{L}..t-1, then {goal} |
+| `action` | (3,) | (dx, dy, dyaw): the recorded motion from t to t+1, at every frame |
 | `pose` | (3,) | odometry pose (x, y, yaw) in the recording's odometry frame |
 
 Positions are metres in the robot frame at t: x forward, y left, origin at the robot. History before an
-episode's start repeats its first pose. Composing the `action`s of t..t+k-1 gives the waypoint t+k.
+episode's start repeats its first pose. Composing the `action`s of t..t+k-1 gives the waypoint t+k. An
+episode's final pose is not a frame: it ends the last frame's motion (and can be its goal), so no `action`
+is an invented standstill.
 `meta/navigation.json` records these conventions; AutoTraces checks it when training.
 
 Conversion settings:

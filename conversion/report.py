@@ -34,7 +34,8 @@ def build_report(
         "files_converted": sum(f["status"] == "converted" for f in files),
         "skipped": skipped_entries(files),
         "splits": {
-            split: splits.get(split, {"written": False, "episodes": 0, "frames": 0}) for split in SPLITS
+            split: splits.get(split, {"written": False, "recordings": 0, "episodes": 0, "frames": 0})
+            for split in SPLITS
         },
         "frames": frames,
         "seconds": {**seconds, "aggregating": aggregating_s, "wall": wall_s},

@@ -54,12 +54,15 @@ class Timeline:
         messages = [f"image {self.image_index[k]} at t={self.times[k]:.2f} s does not decode" for k in slots]
         _name(self.faults, messages, "undecodable images")
 
-    def segments(self, min_frames: int) -> list[tuple[int, int]]:
-        """Maximal runs [start, stop) of usable, linked slots with at least `min_frames` frames."""
+    def segments(self, min_poses: int) -> list[tuple[int, int]]:
+        """Maximal runs [start, stop) of usable, linked slots with at least `min_poses` poses.
+
+        A run of K poses becomes K-1 frames: its last pose only ends the motion of the frame before.
+        """
         link = self.linked & self.usable[:-1] & self.usable[1:]
         starts = np.flatnonzero(self.usable & np.concatenate([[True], ~link]))
         stops = np.flatnonzero(self.usable & np.concatenate([~link, [True]])) + 1
-        return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True) if b - a >= min_frames]
+        return [(int(a), int(b)) for a, b in zip(starts, stops, strict=True) if b - a >= min_poses]
 
 
 def _name(faults: list[str], messages: list[str], what: str) -> None:
@@ -76,10 +79,23 @@ def _clean(times: np.ndarray, finite: np.ndarray, what: str, faults: list[str]) 
     if (np.diff(times[keep]) < 0).any():
         faults.append(f"{what}: timestamps out of order (sorted)")
     keep = keep[np.argsort(times[keep], kind="stable")]
-    duplicate = np.concatenate([[False], np.diff(times[keep]) == 0])
+    duplicate = np.diff(times[keep], prepend=-np.inf) == 0  # as long as keep, even when it is empty
     if duplicate.any():
         faults.append(f"{what}: {duplicate.sum()} messages with a duplicate timestamp dropped")
     return keep[~duplicate]
+
+
+def _require_finite_odometry(pose_times: np.ndarray, poses: np.ndarray) -> None:
+    """A one-line RecordingError when no odometry message has a finite position (or yaw, or stamp)."""
+    if len(poses) == 0:
+        return  # "0 usable odometry messages" says it
+    for what, finite in (
+        ("position", np.isfinite(poses[:, :2]).all(1)),
+        ("yaw", np.isfinite(poses[:, 2])),
+        ("timestamp", np.isfinite(pose_times)),
+    ):
+        if not finite.any():
+            raise RecordingError(f"no finite odometry {what} (all {len(poses)} messages are NaN or infinite)")
 
 
 def _interpolate(
@@ -120,6 +136,7 @@ def sample(streams: Streams, settings: SamplingSettings) -> Timeline:
     pose_times = np.asarray(streams.pose_times, dtype=np.float64)
     pose_values = np.asarray(streams.poses, dtype=np.float64).reshape(-1, 3)
     image_times = np.asarray(streams.image_times, dtype=np.float64)
+    _require_finite_odometry(pose_times, pose_values)
     keep = _clean(pose_times, np.isfinite(pose_values).all(1) & np.isfinite(pose_times), "odometry", faults)
     odo_t, odo_p = pose_times[keep], pose_values[keep]
     image_order = _clean(image_times, np.isfinite(image_times), "images", faults)

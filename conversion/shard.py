@@ -17,7 +17,7 @@ from tqdm import tqdm
 
 from lerobot_autotraces.dataset_contract import IMAGE_KEY, POSE_KEY, contract_features
 
-from .contract import crop_and_resize, robot_frame_states, step_actions
+from .contract import crop_and_resize, segment_frames
 from .raw_io import one_line
 from .recording import Recording, RecordingError
 from .resample import SamplingSettings, Timeline, sample
@@ -44,7 +44,7 @@ class ShardSettings:
     image_size: tuple[int, int]
     # Frames as video (true) or images.
     use_videos: bool
-    # Shorter segments are dropped.
+    # Segments that would write fewer frames are dropped (a segment of K poses writes K-1 frames).
     min_segment_frames: int
     # Task text of every frame.
     task: str
@@ -111,22 +111,22 @@ def _write(
         use_videos=settings.use_videos,
         streaming_encoding=settings.use_videos,  # encode while frames arrive: no PNG round trip
     )
-    bar.reset(total=sum(stop - start for start, stop in segments))
+    bar.reset(total=sum(stop - start - 1 for start, stop in segments))
     for start, stop in segments:
-        poses = timeline.poses[start:stop]
-        states = robot_frame_states(poses, settings.history_length, settings.goal_steps)
-        actions = step_actions(poses)
-        for k in range(stop - start):
+        states, actions, poses = segment_frames(
+            timeline.poses[start:stop], settings.history_length, settings.goal_steps
+        )
+        for k in range(len(actions)):
             frame = {
                 IMAGE_KEY: images[start + k],
                 "observation.state": states[k],
                 "action": actions[k],
-                POSE_KEY: poses[k].astype(np.float32),
+                POSE_KEY: poses[k],
                 "task": settings.task,
             }
             dataset.add_frame(frame)
         dataset.save_episode()
-        bar.update(stop - start)
+        bar.update(len(actions))
     dataset.finalize()
 
 
@@ -136,19 +136,24 @@ def convert_recording(recording: Recording, root: Path, settings: ShardSettings)
     path = getattr(recording, "path", None)
     entry: dict[str, Any] = {"name": recording.name, "path": None if path is None else str(path)}
     bar = tqdm(desc=recording.name[-40:], unit="frame", position=_bar_row, leave=False)
+    min_poses = settings.min_segment_frames + 1  # the last pose of a segment is not a frame
     try:
         with clock("decoding"):
             streams = recording.read_streams()
         with clock("resampling"):
-            timeline = sample(streams, settings.sampling)
-            candidates = timeline.segments(settings.min_segment_frames)
-        slots = [k for start, stop in candidates for k in range(start, stop)]
+            try:
+                timeline = sample(streams, settings.sampling)
+            except RecordingError as err:  # the sampler's reasons do not know the file
+                raise RecordingError(f"{path or recording.name}: {err}") from err
+            candidates = timeline.segments(min_poses)
+        # Only frames need images: each segment's final pose ends the motion of the frame before it.
+        slots = [k for start, stop in candidates for k in range(start, stop - 1)]
         bar.reset(total=len(slots))
         with clock("decoding"):
             images = _decode(recording, timeline, slots, settings.image_size, bar)
         with clock("resampling"):
             timeline.drop_undecodable([k for k in slots if k not in images])
-            segments = timeline.segments(settings.min_segment_frames)
+            segments = timeline.segments(min_poses)
         if segments:
             with clock("encoding"):
                 _write(root, settings, timeline, segments, images, bar)
@@ -167,9 +172,10 @@ def convert_recording(recording: Recording, root: Path, settings: ShardSettings)
         "reason": None if segments else f"no segment of at least {settings.min_segment_frames} frames",
         "robot": recording.robot,
         "episodes": len(segments),
-        "frames": sum(stop - start for start, stop in segments),
+        "frames": sum(stop - start - 1 for start, stop in segments),
+        # end_s is the final pose's time: where the last frame's motion ends (that pose is no frame).
         "segments": [
-            {"start_s": float(timeline.times[a]), "end_s": float(timeline.times[b - 1]), "frames": b - a}
+            {"start_s": float(timeline.times[a]), "end_s": float(timeline.times[b - 1]), "frames": b - a - 1}
             for a, b in segments
         ],
         "cuts": timeline.cuts,

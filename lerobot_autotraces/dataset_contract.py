@@ -19,6 +19,8 @@ IMAGE_SHAPE = (120, 160, 3)
 # The raw odometry pose (x, y, yaw); not `observation.*`, so no policy takes it as an input.
 POSE_KEY = "pose"
 FRAME_CONVENTION = "robot frame at t: x forward, y left, metres; action = SE(2) motion t -> t+1"
+# Written since the contract stopped giving an episode's last frame an invented zero action.
+EPISODE_END_CONVENTION = "an episode's final pose is no frame: it ends the last frame's action (real motion)"
 
 
 def contract_features(
@@ -54,19 +56,25 @@ def write_navigation_metadata(
     history_length: int,
     fps: float,
     goal_horizon_s: float,
+    goal_horizon_steps: int,
     source: str,
     robot: str,
     **extra,
 ) -> None:
-    """Record what `observation.state` and `action` mean, for the policy's checks and for readers."""
+    """Record what `observation.state` and `action` mean, for the policy's checks and for readers.
+
+    `goal_horizon_steps` is the frames from t to its goal before the clamp to the episode's final pose.
+    """
     metadata = {
         "history_length": history_length,
         "waypoint_spacing_s": 1.0 / fps,
         "fps": fps,
         "goal_horizon_s": goal_horizon_s,
+        "goal_horizon_steps": goal_horizon_steps,
         "source": source,
         "robot": robot,
         "frame": FRAME_CONVENTION,
+        "episode_end": EPISODE_END_CONVENTION,
         **extra,
     }
     (Path(root) / NAVIGATION_METADATA).write_text(json.dumps(metadata, indent=2))

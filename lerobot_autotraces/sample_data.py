@@ -16,6 +16,8 @@ import draccus
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
+from conversion.contract import segment_frames
+
 from .dataset_contract import IMAGE_SHAPE, POSE_KEY, contract_features, to_frame, write_navigation_metadata
 
 logger = logging.getLogger(__name__)
@@ -30,14 +32,14 @@ class SampleDataConfig:
     repo_id: str = "local/autotraces_sample"
     # Number of episodes.
     episodes: int = 8
-    # Frames per episode (one per second at fps 1).
+    # Frames per episode (one per second at fps 1); each drives one more pose, which ends the last motion.
     frames: int = 40
     # Frames per second (one waypoint per frame).
     fps: int = 1
     # Past waypoints in observation.state.
     history_length: int = 8
-    # Goal this many seconds ahead (clamped to the episode end).
-    goal_horizon_s: float = 10.0
+    # Goal this many seconds ahead, clamped to the episode end (a destination, not a prediction target).
+    goal_horizon_s: float = 30.0
     # Random seed.
     seed: int = 0
     # Store frames as video (true) or images.
@@ -78,26 +80,18 @@ def render_road(future: np.ndarray) -> np.ndarray:
 
 
 def episode_frames(poses: np.ndarray, history_length: int, goal_steps: int) -> list[dict]:
-    """Per-frame contract features from one episode's poses."""
+    """Per-frame contract features from one episode's K poses: K-1 frames, every action a real motion
+    (the final pose only ends the last one, and can be the goal), as the converters write them."""
+    states, actions, frame_poses = segment_frames(poses, history_length, goal_steps)
     frames = []
-    last = len(poses) - 1
-    for t, pose in enumerate(poses):
-        past = [poses[max(t - k, 0), :2] for k in range(history_length, 0, -1)]
-        goal = poses[min(t + goal_steps, last), :2]
-        state = to_frame(np.asarray(past + [goal]), pose).reshape(-1)
-        if t < last:
-            dxy = to_frame(poses[t + 1, :2], pose)
-            dyaw = math.atan2(math.sin(poses[t + 1, 2] - pose[2]), math.cos(poses[t + 1, 2] - pose[2]))
-            action = np.array([dxy[0], dxy[1], dyaw])
-        else:
-            action = np.zeros(3)
-        future = to_frame(poses[t + 1 : t + 12, :2], pose) if t < last else np.zeros((0, 2))
+    for t in range(len(actions)):
+        future = to_frame(poses[t + 1 : t + 12, :2], poses[t])
         frames.append(
             {
                 "observation.images.front": render_road(future),
-                "observation.state": state.astype(np.float32),
-                "action": action.astype(np.float32),
-                POSE_KEY: pose.astype(np.float32),
+                "observation.state": states[t],
+                "action": actions[t],
+                POSE_KEY: frame_poses[t],
             }
         )
     return frames
@@ -116,7 +110,7 @@ def write_sample_dataset(cfg: SampleDataConfig) -> LeRobotDataset:
     )
     goal_steps = max(1, round(cfg.goal_horizon_s * cfg.fps))
     for _ in range(cfg.episodes):
-        poses = arc_path(rng, cfg.frames, 1.0 / cfg.fps)
+        poses = arc_path(rng, cfg.frames + 1, 1.0 / cfg.fps)
         for frame in episode_frames(poses, cfg.history_length, goal_steps):
             dataset.add_frame({**frame, "task": "Follow the road to the goal."})
         dataset.save_episode()
@@ -126,6 +120,7 @@ def write_sample_dataset(cfg: SampleDataConfig) -> LeRobotDataset:
         history_length=cfg.history_length,
         fps=cfg.fps,
         goal_horizon_s=cfg.goal_horizon_s,
+        goal_horizon_steps=goal_steps,
         source="sample",
         robot="unicycle",
         camera={

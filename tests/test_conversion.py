@@ -1,4 +1,5 @@
-"""Converters: contract numerics on analytic paths, cuts, splits, faults, atomic output, real formats, ACT."""
+"""Converters: contract numerics on analytic paths, episode ends, cuts, splits, faults, atomic output, real
+formats, ACT."""
 
 import json
 import os
@@ -12,17 +13,21 @@ import pytest
 import torch
 from lerobot.datasets import LeRobotDataset
 
-from conversion.contract import crop_and_resize, robot_frame_states, step_actions, wrap_angle
+from conversion.contract import crop_and_resize, robot_frame_states, segment_frames, step_actions, wrap_angle
 from conversion.convert import ConvertConfig, convert, main
 from conversion.errors import ConversionError
 from conversion.gnm import GnmTrajectory
 from conversion.merge import EPISODE_SOURCES
 from conversion.raw_writers import write_gnm_folder, write_recon_hdf5, write_scand_bag
+from conversion.recon import ReconFile
 from conversion.recording import Recording, RecordingError, Streams
 from conversion.resample import SamplingSettings, sample
-from conversion.splits import assign_splits, read_split_file
+from conversion.scand import ScandBag
+from conversion.splits import assign_splits, read_split_file, split_counts
 from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA, read_navigation_metadata
 from lerobot_autotraces.geometry import compose_actions
+
+from .episode_checks import assert_actions_reach_next_poses, episode_sources, final_poses, raw_odometry
 
 BIN = Path(sys.executable).parent
 SAMPLING = SamplingSettings(fps=1, pair_tolerance_s=0.1, max_speed_mps=5.0)
@@ -89,22 +94,25 @@ def columns(root: Path) -> dict[str, np.ndarray]:
     return dataset.hf_dataset.select_columns(keys).with_format("numpy")[:]
 
 
-def assert_contract(root: Path, path_of) -> None:
-    """Every episode's pose, history, goal and composed actions match its analytic path within 1e-4 m."""
+def assert_contract(root: Path, path_of, goal_steps: int = 30) -> None:
+    """Every episode's pose, history, goal and composed actions match its analytic path within 1e-4 m;
+    an episode of K poses (start_s .. end_s at 1 Hz) is K-1 frames, the final pose ending the last action."""
     data = columns(root)
-    for text in (root / EPISODE_SOURCES).read_text().splitlines():
-        episode = json.loads(text)
+    for episode in episode_sources(root):
         rows = np.flatnonzero(data["episode_index"] == episode["episode_index"])
-        truth = path_of(episode["recording"])(episode["start_s"] + np.arange(len(rows)))
+        assert episode["frames"] == len(rows) and episode["end_s"] == pytest.approx(
+            episode["start_s"] + len(rows)
+        )
+        truth = path_of(episode["recording"])(episode["start_s"] + np.arange(len(rows) + 1))
         states, actions = data["observation.state"][rows], data["action"][rows]
-        np.testing.assert_allclose(data["pose"][rows][:, :2], truth[:, :2], atol=1e-4)
-        last = len(rows) - 1
+        np.testing.assert_allclose(data["pose"][rows][:, :2], truth[:-1, :2], atol=1e-4)
+        final = len(rows)  # index of the final pose, which is no frame
         for t in range(len(rows)):
             past = [max(t - k, 0) for k in range(8, 0, -1)]
-            expected = in_frame(truth[past + [min(t + 10, last)], :2], truth[t])
+            expected = in_frame(truth[past + [min(t + goal_steps, final)], :2], truth[t])
             np.testing.assert_allclose(states[t].reshape(9, 2), expected, atol=1e-4)
             for k in (1, 3, 7):
-                if t + k <= last:
+                if t + k <= final:
                     composed = compose_actions(torch.from_numpy(actions[t : t + k]))[-1, :2].numpy()
                     np.testing.assert_allclose(composed, in_frame(truth[t + k, :2], truth[t]), atol=1e-4)
 
@@ -114,6 +122,7 @@ def test_contract_arrays_on_analytic_paths():
         poses = path(np.arange(25.0))
         states = robot_frame_states(poses, history_length=8, goal_steps=10)
         actions = step_actions(poses)
+        assert actions.shape == (24, 3)  # the final pose ends the last motion: no invented action for it
         for t in range(25):
             past = [max(t - k, 0) for k in range(8, 0, -1)]
             expected = in_frame(poses[past + [min(t + 10, 24)], :2], poses[t])
@@ -121,7 +130,20 @@ def test_contract_arrays_on_analytic_paths():
             for k in range(1, min(6, 25 - t)):
                 composed = compose_actions(torch.from_numpy(actions[t : t + k]))[-1, :2].numpy()
                 np.testing.assert_allclose(composed, in_frame(poses[t + k, :2], poses[t]), atol=1e-4)
-        assert (actions[-1] == 0).all()
+
+
+def test_a_segment_of_k_poses_is_k_minus_1_frames_of_real_motion():
+    poses = circle(np.arange(12.0))
+    states, actions, frame_poses = segment_frames(poses, history_length=8, goal_steps=30)
+    assert len(states) == len(actions) == len(frame_poses) == 11
+    np.testing.assert_allclose(frame_poses, poses[:-1], atol=1e-6)
+    composed = compose_actions(torch.from_numpy(actions))[-1, :2].numpy()
+    np.testing.assert_allclose(
+        composed, in_frame(poses[-1, :2], poses[0]), atol=1e-4
+    )  # ends at the final pose
+    for t in range(11):  # a goal 30 s ahead clamps to the final pose, which no frame holds
+        np.testing.assert_allclose(states[t, -2:], in_frame(poses[-1, :2], poses[t]), atol=1e-4)
+    assert (np.linalg.norm(actions[:, :2], axis=1) > 0.7).all()
 
 
 def test_crop_keeps_the_centre_at_4_to_3():
@@ -223,6 +245,83 @@ def test_splits_by_group_deterministic_and_from_split_files(tmp_path):
     assert assign_splits(bags, 0.1, 0, split_file, segment_names=True) == ["train", "test", None]
 
 
+def test_val_is_drawn_by_group_beside_test_and_never_empties_train(tmp_path):
+    names = [f"no{i}vc_{i}_0" for i in range(10)] + [f"no{i}vcF_{i}_0" for i in range(10)]
+    trajs = [GnmTrajectory(tmp_path / n, 4.0, source="gostanford", all_names=frozenset(names)) for n in names]
+    splits = assign_splits(trajs, 0.3, 3, val_fraction=0.2)
+    assert splits == assign_splits(trajs, 0.3, 3, val_fraction=0.2)
+    assert splits != assign_splits(trajs, 0.3, 4, val_fraction=0.2)
+    assert splits[:10] == splits[10:]  # twins together
+    assert (splits.count("train"), splits.count("val"), splits.count("test")) == (10, 4, 6)  # 5, 2, 3 groups
+    without_val = assign_splits(trajs, 0.3, 3)
+    assert [s == "test" for s in splits] == [s == "test" for s in without_val]  # the same test split
+    # Few groups: at least one of a split with a positive fraction, but train keeps one (test goes first).
+    counts = [split_counts(groups, 0.1, 0.1) for groups in (0, 1, 2, 3, 20)]
+    assert counts == [(0, 0), (0, 0), (1, 0), (1, 1), (2, 2)]
+    assert assign_splits(trajs[:1], 0.1, 0, val_fraction=0.1) == ["train"]
+
+    (tmp_path / "traj_names.txt").write_text("no2vc_2_0\n")
+    listed = assign_splits(trajs, 0.0, 0, read_split_file(tmp_path / "traj_names.txt"), val_fraction=0.3)
+    assert {names[i] for i, s in enumerate(listed) if s == "test"} == {"no2vc_2_0", "no2vcF_2_0"}
+    assert listed.count("val") == 2 * 3 and listed[:10] == listed[10:]  # 3 of the 9 train groups
+
+
+def test_convert_writes_val_and_says_which_splits_are_empty(tmp_path, caplog):
+    recordings = [Synthetic(f"r{i}", "line" if i % 2 else "circle", duration_s=12.0) for i in range(4)]
+    report = convert(config(tmp_path, test_fraction=0.25, val_fraction=0.25), recordings)
+    counts = {split: report["splits"][split] for split in ("train", "val", "test")}
+    assert [counts[split]["recordings"] for split in counts] == [2, 1, 1]
+    assert [counts[split]["frames"] for split in counts] == [22, 11, 11]  # 12 poses: 11 frames each
+    val = LeRobotDataset("x", root=tmp_path / "out" / "val")
+    assert (val.num_episodes, val.num_frames, counts["val"]["repo_id"]) == (1, 11, "local/gnm_val")
+    assert read_navigation_metadata(tmp_path / "out" / "val")["split"] == "val"
+    files = json.loads((tmp_path / "out" / "conversion_report.json").read_text())["files"]
+    assert sorted(f["split"] for f in files) == ["test", "train", "train", "val"]
+
+    (tmp_path / "names.txt").write_text("r0\n")  # a split file: val is drawn from what it puts in train
+    cfg = config(
+        tmp_path, output_dir=tmp_path / "listed", split_file=tmp_path / "names.txt", val_fraction=0.34
+    )
+    split_of = {f["name"]: f["split"] for f in convert(cfg, recordings)["files"]}
+    assert split_of["r0"] == "test" and sorted(split_of.values()) == ["test", "train", "train", "val"]
+
+    with caplog.at_level("WARNING", logger="conversion.convert"):
+        report = convert(config(tmp_path, output_dir=tmp_path / "one"), [Synthetic("solo", duration_s=12.0)])
+    assert report["splits"]["train"]["frames"] == 11 and not (tmp_path / "one" / "val").exists()
+    assert "The val split is empty" in caplog.text and "The test split is empty" in caplog.text
+    assert (
+        "1 train, 0 val, 0 test; too few recordings for --val_fraction=0.1 (train keeps one)" in caplog.text
+    )
+    with pytest.raises(ConversionError, match=r"--test_fraction \+ --val_fraction must be < 1"):
+        config(tmp_path, test_fraction=0.5, val_fraction=0.5)
+
+
+def test_a_recording_without_finite_positions_is_skipped_by_name(tmp_path):
+    with pytest.raises(RecordingError, match="no finite odometry position"):
+        sample(_streams(lambda t: np.full((len(t), 3), np.nan)), SAMPLING)
+    t = np.arange(0.0, 12.0, 0.25)
+    images = [np.full((48, 64, 3), 100, np.uint8)] * len(t)
+    nan = np.full((len(t), 2), np.nan)
+    recon, gnm = tmp_path / "recon", tmp_path / "gnm"
+    recon.mkdir()
+    write_recon_hdf5(recon / "jackal_good.hdf5", line(t), line(t)[:, 2], images)
+    write_recon_hdf5(recon / "jackal_nan.hdf5", nan, line(t)[:, 2], images)
+    write_gnm_folder(gnm / "good_0", line(t)[:, :2], line(t)[:, 2], images)
+    write_gnm_folder(gnm / "nan_0", nan, line(t)[:, 2], images)
+    for raw, bad in ((recon, recon / "jackal_nan.hdf5"), (gnm, gnm / "nan_0")):
+        report = convert(
+            config(tmp_path, source=raw.name, raw_dir=raw, output_dir=tmp_path / f"out_{raw.name}")
+        )
+        assert report["files_converted"] == 1
+        [skipped] = report["skipped"]
+        assert skipped["reason"].startswith(f"{bad}: no finite odometry position")
+        assert "48 messages" in skipped["reason"] and "IndexError" not in skipped["reason"]
+        with pytest.raises(ConversionError, match=f"^{bad}: no finite odometry position"):
+            convert(
+                config(tmp_path, source=raw.name, raw_dir=bad, output_dir=tmp_path / "x", on_error="fail")
+            )
+
+
 def test_convert_writes_the_contract_and_reports_what_it_left_out(tmp_path):
     recordings = [
         Synthetic("circle_a"),
@@ -242,22 +341,32 @@ def test_convert_writes_the_contract_and_reports_what_it_left_out(tmp_path):
         set(report["seconds"]) >= {"decoding", "resampling", "encoding"} and report["frames_per_second"] > 0
     )
 
-    for split in ("train", "test"):
+    path_of = lambda name: line if name.startswith("line") else circle  # noqa: E731
+    for split in ("train", "val", "test"):
         root = out / split
         navigation = read_navigation_metadata(root)
-        assert navigation["history_length"] == 8 and navigation["goal_horizon_s"] == 10.0
+        assert navigation["history_length"] == 8 and navigation["split"] == split
+        assert navigation["goal_horizon_s"] == 30.0 and navigation["goal_horizon_steps"] == 30
         assert navigation["source"] == "gnm" and "x forward, y left" in navigation["frame"]
-        assert (root / "README.md").read_text().count("observation.state") >= 1
-        assert report["splits"][split]["frames"] == LeRobotDataset("x", root=root).num_frames
-        assert_contract(root, lambda name: line if name.startswith("line") else circle)
+        assert "final pose is no frame" in navigation["episode_end"]
+        card = (root / "README.md").read_text()
+        assert "observation.state" in card and "30.0 s (30 frames)" in card and "zero" not in card
+        dataset = LeRobotDataset("x", root=root)
+        counts = report["splits"][split]
+        assert (counts["frames"], counts["episodes"]) == (dataset.num_frames, dataset.num_episodes)
+        assert_contract(root, path_of)
+        assert_actions_reach_next_poses(
+            root, final_poses(root, lambda name, t: path_of(name)(np.array([t]))[0])
+        )
     splits = {name: f["split"] for name, f in files.items()}  # drawn among the 3 converted recordings
     assert splits == {
-        "circle_a": "train",
+        "circle_a": "val",
         "line_b": "test",
         "circle_c": "train",
         "short_d": None,
         "broken_e": None,
     }
+    assert files["circle_a"]["frames"] == 29 and files["circle_c"]["frames"] == 14 + 13  # 30 poses, 15 + 14
 
 
 def test_fail_mode_stops_with_one_line_and_leaves_nothing(tmp_path):
@@ -285,7 +394,7 @@ def test_output_is_atomic_and_reruns_clean_up(tmp_path, monkeypatch):
         convert(config(tmp_path, test_fraction=0.0), [Synthetic("b")])
     monkeypatch.setattr("conversion.merge.FAN_IN", 2)  # 5 shards merge as 5 -> 3 -> 2 -> 1, in order
     recordings = [Synthetic(f"r{i}", "line" if i % 2 else "circle", duration_s=12.0) for i in range(5)]
-    convert(config(tmp_path, test_fraction=0.0, overwrite=True), recordings)
+    convert(config(tmp_path, test_fraction=0.0, val_fraction=0.0, overwrite=True), recordings)
     sources = [json.loads(line) for line in (out / "train" / EPISODE_SOURCES).read_text().splitlines()]
     assert [source["recording"] for source in sources] == ["r0", "r1", "r2", "r3", "r4"]
     data = columns(out / "train")
@@ -317,9 +426,18 @@ def test_scand_bags_convert_in_parallel_and_bad_bags_are_named(tmp_path):
     assert report["files_converted"] == 3
     robots = {f["name"]: f.get("robot") for f in report["files"]}
     assert robots["A_Spot_x"] == "spot" and robots["B_Jackal_y"] == "jackal"
-    totals = [report["splits"][s]["frames"] for s in ("train", "test")]
-    assert all(totals) and sum(totals) == 3 * 16
-    assert_contract(tmp_path / "out" / "train", lambda name: circle)  # header stamps, quaternion yaw
+    totals = [report["splits"][s]["frames"] for s in ("train", "val", "test")]
+    assert all(totals) and sum(totals) == 3 * 15  # 16 poses (0.2 .. 15.2 s) each: 15 frames
+    for split in ("train", "val", "test"):
+        assert_contract(tmp_path / "out" / split, lambda name: circle)  # header stamps, quaternion yaw
+    # The last frame of each episode reaches the bag's own odometry at the episode's end.
+    odometry = raw_odometry(
+        {name: ScandBag(raw / f"{name}.bag") for name in ("A_Spot_x", "B_Jackal_y", "C_Spot_z")}
+    )
+    for split in ("train", "val", "test"):
+        root = tmp_path / "out" / split
+        frames = assert_actions_reach_next_poses(root, final_poses(root, odometry))
+        assert frames == report["splits"][split]["frames"]
 
 
 def test_recon_and_gostanford_files_convert(tmp_path):
@@ -335,6 +453,13 @@ def test_recon_and_gostanford_files_convert(tmp_path):
     files = {f["name"]: f for f in report["files"]}
     assert files["jackal_2019-12-19-14-30-00_1_r01"]["episodes"] == 2
     assert report["splits"]["train"]["robot"] == "jackal"
+    assert report["splits"]["val"] == {"written": False, "recordings": 0, "episodes": 0, "frames": 0}
+    assert not (tmp_path / "out" / "val").exists()  # 2 recordings: one for train, one for test
+    odometry = raw_odometry({p.stem: ReconFile(p, 4.0) for p in recon.glob("*.hdf5")})
+    for split in ("train", "test"):
+        assert_actions_reach_next_poses(
+            tmp_path / "out" / split, final_poses(tmp_path / "out" / split, odometry)
+        )
 
     gnm = tmp_path / "go_stanford"
     for i, name in enumerate(["no1vc_7_0", "no1vcF_7_0", "no2vc_3_1", "no2vcF_3_1"]):
@@ -346,7 +471,12 @@ def test_recon_and_gostanford_files_convert(tmp_path):
     report = convert(cfg)
     split_of = {f["name"]: f["split"] for f in report["files"]}
     assert split_of["no1vc_7_0"] == split_of["no1vcF_7_0"] != split_of["no2vc_3_1"] == split_of["no2vcF_3_1"]
-    assert report["files_converted"] == 4 and report["frames"] == 4 * 12
+    assert report["files_converted"] == 4 and report["frames"] == 4 * 11  # 12 poses: 11 frames each
+    odometry = raw_odometry({p.name: GnmTrajectory(p, 4.0) for p in gnm.iterdir()})
+    for split in ("train", "test"):
+        assert_actions_reach_next_poses(
+            tmp_path / "gs" / split, final_poses(tmp_path / "gs" / split, odometry)
+        )
 
 
 def test_cli_fails_with_a_one_line_message(tmp_path):

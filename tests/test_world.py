@@ -11,6 +11,7 @@ from conversion.convert import ConvertConfig, convert
 from conversion.gnm import GnmTrajectory
 from conversion.recon import ReconFile
 from conversion.scand import MAIN_TOPICS, ScandBag
+from lerobot_autotraces.dataset_contract import read_navigation_metadata
 from lerobot_autotraces.world import (
     FAMILIES,
     Camera,
@@ -27,6 +28,8 @@ from lerobot_autotraces.world.export import MANIFEST, main
 from lerobot_autotraces.world.pedestrians import Crowd, SocialForceParams
 from lerobot_autotraces.world.scenes import PedestrianSpec
 from lerobot_autotraces.world.shapes import Obstacle, ObstacleField, box
+
+from .episode_checks import assert_actions_reach_next_poses, final_poses, raw_odometry
 
 GREY, RED = (170, 170, 165), (220, 30, 30)
 SHORT = SimulationSettings(max_duration_s=12.0)
@@ -314,5 +317,24 @@ def test_world_converts_end_to_end(corpora, tmp_path, fmt):
     assert report["files_converted"] == report["files_found"] == (4 if fmt == "gnm" else 2)
     assert report["splits"]["train"]["written"] and report["splits"]["test"]["written"]
     assert report["frames"] >= 2 * 10
+    assert not report["splits"]["val"]["written"]  # two recordings (groups): one train, one test
     info = json.loads((tmp_path / "data" / "train" / "meta" / "info.json").read_text())
     assert info["features"]["observation.images.front"]["shape"][:2] == [120, 160]
+    # The converted world follows the contract's episode ends: every action ends at the next pose, the last
+    # one at the episode's final pose in the written file's odometry; the goal is 30 s ahead.
+    reader = {
+        "scand": ScandBag,
+        "recon": lambda path: ReconFile(path, 4.0),
+        "gnm": lambda p: GnmTrajectory(p, 4.0),
+    }
+    files = [
+        corpora / fmt / entry["file"] for entry in json.loads((corpora / fmt / MANIFEST).read_text())["files"]
+    ]
+    odometry = raw_odometry({path.stem: reader[fmt](path) for path in files})
+    frames = 0
+    for split in ("train", "test"):
+        root = tmp_path / "data" / split
+        navigation = read_navigation_metadata(root)
+        assert navigation["goal_horizon_s"] == 30.0 and navigation["goal_horizon_steps"] == 30
+        frames += assert_actions_reach_next_poses(root, final_poses(root, odometry))
+    assert frames == report["frames"]

@@ -62,15 +62,16 @@ def _read_columns(root: Path) -> dict[str, np.ndarray]:
 def episode_futures(actions: np.ndarray, horizon: int) -> list[np.ndarray]:
     """Per frame of one episode, its next `horizon` waypoints (fewer near the end) in its own frame.
 
-    The episode's actions are composed once into poses in the first frame, then each frame's future
-    is those poses seen from its own pose; the last frame's action (no motion recorded) is unused.
+    The episode's actions are composed once into poses in the first frame (every action is a real
+    motion, the last one ending at the recording's final pose), then each frame's future is those
+    poses seen from its own pose.
     """
-    if len(actions) < 2:
-        return [np.zeros((0, 2)) for _ in actions]
-    poses = compose_actions(torch.as_tensor(actions[:-1], dtype=torch.float64)).numpy()
+    if len(actions) == 0:
+        return []
+    poses = compose_actions(torch.as_tensor(actions, dtype=torch.float64)).numpy()
     poses = np.concatenate([np.zeros((1, 3)), poses])
     futures = []
-    for t, (x, y, yaw) in enumerate(poses):
+    for t, (x, y, yaw) in enumerate(poses[:-1]):
         ahead = poses[t + 1 : t + 1 + horizon, :2] - (x, y)
         cos, sin = np.cos(yaw), np.sin(yaw)
         futures.append(
