@@ -1,6 +1,7 @@
 """autotraces-annotate end to end against a real local chat-completions server with injected faults."""
 
 import json
+import logging
 import os
 import shutil
 import signal
@@ -18,7 +19,7 @@ from lerobot_autotraces.cot.backends import GeometricConfig, OpenAIConfig
 from lerobot_autotraces.cot.cache import ResultCache
 from lerobot_autotraces.cot.writer import rationale_row
 from lerobot_autotraces.rationale import load_rationale_table, rationale_of
-from tests.chat_server import ChatServer
+from tests.chat_server import MALFORMED, ChatServer
 
 BIN = Path(sys.executable).parent
 KEY_ENV, KEY = "AUTOTRACES_TEST_KEY", "sk-test-do-not-leak-5f3a9c"
@@ -113,6 +114,56 @@ def test_every_sample_ends_done_or_failed_with_its_reason(dataset, monkeypatch, 
     )
     assert set(cot_rows(dataset)) == set(range(24))
     assert KEY not in caplog.text
+
+
+def test_malformed_replies_are_retried_and_the_run_still_reports(dataset, monkeypatch):
+    monkeypatch.setenv(KEY_ENV, KEY)
+    # Each kind of malformed 200 once (then a valid reply), and two frames that never get one.
+    faults = [[fault] for fault in MALFORMED] + [["badusage"] * 9, ["nochoices"] * 9]
+    with ChatServer(faults=faults, key=KEY, huge_bytes=2**22) as server:
+        cfg = config(dataset, server.url, episodes=[0], concurrency=4)
+        cfg.openai.timeout_s, cfg.openai.max_body_bytes = 5.0, 2**20  # no fault here is a timeout
+        report = run(cfg)
+    assert report["samples"] == 24 and report["done"] == 22 and report["retries"] == len(MALFORMED) + 3 + 3
+    assert sorted(f["reason"] for f in report["failed"]) == [
+        "the reply is not a chat completion (no choices); gave up after 4 attempts",
+        "the reply is not a chat completion (usage.prompt_tokens is not a number); gave up after 4 attempts",
+    ]
+    assert report["tokens"] == {
+        "prompt": server.usage["prompt_tokens"],
+        "completion": server.usage["completion_tokens"],
+    }
+    assert json.loads((dataset / "meta/cot_annotations/report.json").read_text()) == report
+    assert set(cot_rows(dataset)) == set(range(24)) - {f["index"] for f in report["failed"]}
+
+
+def test_no_file_or_log_record_holds_the_key_whatever_the_server_echoes(
+    dataset, tmp_path, monkeypatch, caplog
+):
+    """The server echoes the Authorization header and the bare key into answers, error bodies,
+    malformed bodies, headers and status lines; the key must end up nowhere."""
+    caplog.set_level(logging.DEBUG)
+    monkeypatch.setenv(KEY_ENV, KEY)
+    faults = [["500"], ["429"], ["400"], ["nochoices", "notjson", "gzip"], ["notjson"] * 9, ["400"]]
+    with ChatServer(faults=faults, key=KEY, echo=True) as server:
+        cfg = config(dataset, server.url, episodes=[0], concurrency=4)
+        cfg.openai.timeout_s = 5.0  # no fault here is a timeout
+        report = run(cfg)
+    assert all(r["authorization"] == f"Bearer {KEY}" for r in server.requests)
+    assert report["done"] == 21 and len(report["failed"]) == 3
+    reasons = sorted(f["reason"] for f in report["failed"])
+    assert reasons[0].startswith("HTTP 400: EEE") and "EEE*** Bearer" in reasons[0]  # cut after redacting
+    assert reasons[2] == "the reply is not JSON; gave up after 4 attempts"
+    rows = cot_rows(dataset)
+    assert len(rows) == 21 and all("Bearer *** / ***" in texts[0] for texts in rows.values())
+
+    files = [p for p in tmp_path.rglob("*") if p.is_file()]
+    assert dataset / "meta/cot_annotations/cache.jsonl" in files
+    assert dataset / "meta/cot_annotations/report.json" in files
+    for piece in (KEY, KEY[:10], KEY[-10:]):
+        assert not [str(p) for p in files if piece.encode() in p.read_bytes()], piece
+        assert piece not in caplog.text
+        assert not [r for r in caplog.records if piece in r.getMessage()]
 
 
 def _records(cache: Path) -> list[dict]:

@@ -1,6 +1,9 @@
 """The HTTP and transformers backends, each against a real counterpart (a local server, a tiny VLM)."""
 
 import base64
+import logging
+import time
+import tracemalloc
 
 import numpy as np
 import pytest
@@ -20,7 +23,7 @@ from lerobot_autotraces.cot.facts import trajectory_facts
 from lerobot_autotraces.cot.instruction import SYSTEM, build_instruction
 from lerobot_autotraces.cot.meta_actions import MetaActionConfig
 from lerobot_autotraces.cot.visual_prompt import encode_image
-from tests.chat_server import ChatServer
+from tests.chat_server import MALFORMED, ChatServer
 from tests.test_cot_instruction import LEFT, sample
 
 KEY = "sk-test-0123456789abcdef"
@@ -37,14 +40,8 @@ def _prompt() -> Prompt:
 
 
 def _config(url: str, **overrides) -> OpenAIConfig:
-    return OpenAIConfig(
-        base_url=url,
-        model="test-vlm",
-        api_key_env="AUTOTRACES_TEST_KEY",
-        timeout_s=0.5,
-        backoff_s=0.01,
-        **overrides,
-    )
+    settings = {"timeout_s": 0.5, "backoff_s": 0.01, **overrides}
+    return OpenAIConfig(base_url=url, model="test-vlm", api_key_env="AUTOTRACES_TEST_KEY", **settings)
 
 
 def test_openai_backend_sends_images_inline_and_the_key_in_the_header_only(monkeypatch):
@@ -85,6 +82,93 @@ def test_openai_backend_stops_on_a_refused_key(monkeypatch):
             backend.complete(_prompt())
         backend.close()
     assert "sk-wrong-key-42" not in str(error.value) and "AUTOTRACES_TEST_KEY" in str(error.value)
+
+
+def _other(prompt: Prompt, tag: str = " ") -> Prompt:
+    """The same prompt with other text: another distinct prompt for the server's fault script."""
+    return Prompt(prompt.system, prompt.text + tag, prompt.images, prompt.facts)
+
+
+# What each malformed 200 reply is reported as.
+MALFORMED_REASONS = {
+    "notjson": "the reply is not JSON",
+    "notobject": "the reply is not a chat completion (not a JSON object)",
+    "nochoices": "the reply is not a chat completion (no choices)",
+    "emptychoices": "the reply is not a chat completion (no choices)",
+    "nomessage": "the reply is not a chat completion (no choices[0].message)",
+    "nocontent": "the reply is not a chat completion (choices[0].message.content is missing)",
+    "badcontent": "the reply is not a chat completion (choices[0].message.content is not text)",
+    "badusage": "the reply is not a chat completion (usage.prompt_tokens is not a number)",
+    "deep": "the reply is not JSON",
+    "huge": "the reply is over 65536 bytes (--openai.max_body_bytes)",
+    "hugestream": "the reply is over 65536 bytes (--openai.max_body_bytes)",
+    "gzip": "the reply is compressed though an uncompressed one was asked for",
+}
+
+
+@pytest.mark.parametrize("fault", MALFORMED)
+def test_a_malformed_reply_is_a_failed_attempt_retried_then_a_failure_with_its_reason(monkeypatch, fault):
+    monkeypatch.setenv("AUTOTRACES_TEST_KEY", KEY)
+    with ChatServer(faults=[[fault], [fault] * 9], key=KEY, huge_bytes=2**25) as server:
+        config = _config(server.url, timeout_s=5.0, max_retries=2, max_body_bytes=2**16)
+        backend = OpenAICompatibleBackend(config, concurrency=1)
+        tracemalloc.start()
+        try:
+            reply = backend.complete(_prompt())  # the first try is malformed, the retry is not
+            assert backend.retries == 1 and '"meta_actions"' in reply.text
+            with pytest.raises(SampleFailure) as error:
+                backend.complete(_other(_prompt()))
+            peak = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+            backend.close()
+    assert str(error.value) == f"{MALFORMED_REASONS[fault]}; gave up after 3 attempts"
+    assert backend.retries == 3 and all(r["accept_encoding"] == "identity" for r in server.requests)
+    assert peak < 2**23  # 3 x 32 MiB offered by the huge replies: no more than the cap was read
+
+
+@pytest.mark.parametrize("fault", ["trickle", "tricklehead"])
+def test_timeout_bounds_the_whole_request_not_each_read(monkeypatch, fault):
+    """A server sending a valid reply one byte every 50 ms never lets a single read time out."""
+    monkeypatch.setenv("AUTOTRACES_TEST_KEY", KEY)
+    with ChatServer(faults=[[fault]], trickle_s=0.05) as server:
+        backend = OpenAICompatibleBackend(_config(server.url, timeout_s=1.0, max_retries=0), concurrency=1)
+        start = time.monotonic()
+        with pytest.raises(SampleFailure, match=r"^no reply within 1 s; gave up after 1 attempt$"):
+            backend.complete(_prompt())
+        elapsed = time.monotonic() - start
+        assert '"meta_actions"' in backend.complete(_prompt()).text  # the next request is not trickled
+        backend.close()
+    assert 1.0 <= elapsed < 1.5
+
+
+def _leaks(text: str) -> bool:
+    """Whether text holds the key or a piece of it long enough to matter."""
+    return KEY[:10] in text or KEY[-10:] in text
+
+
+def test_the_key_is_redacted_from_whatever_an_echoing_server_sends_back(monkeypatch, caplog):
+    caplog.set_level(logging.DEBUG)
+    monkeypatch.setenv("AUTOTRACES_TEST_KEY", KEY)
+    faults = [["500", "429", "nochoices", "notjson", "gzip"], ["400"]]
+    with ChatServer(faults=faults, key=KEY, echo=True) as server:
+        backend = OpenAICompatibleBackend(_config(server.url, timeout_s=5.0), concurrency=1)
+        reply = backend.complete(_prompt())  # after 5 failed attempts, each echoing the key
+        with pytest.raises(SampleFailure) as refused:
+            backend.complete(_other(_prompt()))
+        backend.close()
+        monkeypatch.setenv("AUTOTRACES_TEST_KEY", KEY + "-wrong")
+        backend = OpenAICompatibleBackend(_config(server.url), concurrency=1)
+        with pytest.raises(BackendUnusable, match="HTTP 401") as unusable:
+            backend.complete(_prompt())
+        backend.close()
+    assert all(r["authorization"].startswith(f"Bearer {KEY}") for r in server.requests)
+    assert "Bearer *** / ***" in reply.text  # echoed (once JSON-escaped), parsed, redacted
+    assert str(refused.value).startswith("HTTP 400: EEE") and "***" in str(refused.value)
+    assert "invalid api key Bearer *** / ***" in str(unusable.value)
+    for text in (reply.text, str(refused.value), str(unusable.value), caplog.text):
+        assert not _leaks(text), text
+    assert not any(_leaks(record.getMessage()) for record in caplog.records)
 
 
 CHAT_TEMPLATE = (

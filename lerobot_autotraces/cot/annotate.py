@@ -8,12 +8,14 @@
         --transformers.model=Qwen/Qwen2.5-VL-3B-Instruct
 
 Each sample is one request (concurrent up to --concurrency); the HTTP backend retries 429s, 5xxs,
-timeouts and dropped connections with exponential back-off; a reply that is not a valid answer is
-re-prompted once, then the sample is recorded as failed with the reason. Finished samples go to an
-append-only cache (default <root>/meta/cot_annotations/cache.jsonl), so a rerun after a crash or a
-kill redoes only what was in flight and what failed. At the end the rationales are written into the
-dataset (style `cot` rows of `language_events`) and a report (done, failed with reasons, tokens,
-seconds) goes to report.json next to the cache. The exit status is 1 when a sample failed.
+timeouts (of the whole request), dropped connections and replies that are not a chat completion
+with exponential back-off, then records the sample as failed with the reason; a reply that is not
+a valid answer is re-prompted once, then the sample is recorded as failed with the reason.
+Finished samples go to an append-only cache (default <root>/meta/cot_annotations/cache.jsonl), so
+a rerun after a crash or a kill redoes only what was in flight and what failed. At the end the
+rationales are written into the dataset (style `cot` rows of `language_events`) and a report (done,
+failed with reasons, tokens, seconds) goes to report.json next to the cache. The exit status is 1
+when a sample failed.
 """
 
 import json
