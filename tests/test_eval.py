@@ -14,7 +14,8 @@ from lerobot_autotraces.eval.metrics import HorizonAccumulator
 from lerobot_autotraces.geometry import compose_actions
 
 BIN = Path(sys.executable).parent
-HORIZON_KEYS = {"L2", "L1", "FDE", "IEAcc", "TPR", "L2@S", "L1@S", "n"}
+HORIZON_KEYS = {"L2", "L1", "FDE", "IEAcc", "TPR", "L2@S", "L1@S", "goal_in_targets", "n", "n_recordings"}
+HORIZON_KEYS |= {f"{m}_ci" for m in ("L2", "L1", "FDE", "IEAcc", "L2@S", "L1@S")}
 
 
 def test_metrics_on_a_hand_computed_case():

@@ -1,15 +1,18 @@
 """`autotraces-eval`: open-loop evaluation of one method on every sample of a test dataset.
 
     autotraces-eval --policy.path=CKPT --dataset.root=TEST --output_dir=OUT
-    autotraces-eval --baseline=constant_velocity --dataset.root=TEST --output_dir=OUT
+    autotraces-eval --baseline=constant_velocity --dataset.root=TEST --output_dir=OUT [--compare_to=OTHER]
 
-Writes OUT/metrics.json, OUT/metrics.md, OUT/metrics.csv, OUT/predictions.npz and plots.
+Writes OUT/metrics.md, OUT/metrics.csv, OUT/predictions.npz and plots, then OUT/metrics.json last
+(atomically): an OUT without metrics.json is an evaluation that did not finish.
 """
 
 import json
 import logging
+import os
+import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import draccus
@@ -19,17 +22,28 @@ from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.utils.collate import lerobot_collate_fn
 from tqdm import tqdm
 
-from ..dataset_contract import read_navigation_metadata
+from ..dataset_contract import NAVIGATION_METADATA, read_navigation_metadata
 from ..geometry import compose_actions, split_state
-from .metrics import HorizonAccumulator, percentile_ms
+from .metrics import (
+    Bootstrap,
+    EvalError,
+    HorizonAccumulator,
+    compare_predictions,
+    percentile_ms,
+    sample_errors,
+)
 from .plots import plot_cases, plot_l2_against_horizon
-from .predictors import Predictor, make_predictor
+from .predictors import Predictor, expected_state, load_policy_config, make_predictor
 from .report import write_tables
 
 logger = logging.getLogger(__name__)
 
 DEFAULT_HORIZONS = (5, 8, 10)
 LONG_HORIZONS = (12, 15, 18, 20)
+STATE_KEY, ACTION_KEY = "observation.state", "action"
+# Written by the converters (conversion/merge.py): one line per episode naming the recording it came from.
+EPISODE_SOURCES = Path("meta") / "episode_sources.jsonl"
+METRICS_FILE = "metrics.json"
 
 
 @dataclass
@@ -68,10 +82,26 @@ class EvalConfig:
     num_workers: int = 0
     # Name shown in tables and plots (default: the policy type or baseline).
     name: str | None = None
+    # Let the policy's backbone run its own modelling code (a checkpoint can never ask for it).
+    trust_remote_code: bool = False
+    # Resamples of recordings for the confidence intervals (0: no intervals).
+    bootstrap_resamples: int = 2000
+    # Seed of those resamples (the intervals are reproducible).
+    bootstrap_seed: int = 0
+    # Confidence level of the intervals.
+    confidence: float = 0.95
+    # Another autotraces-eval output folder, of the same samples: paired differences against that method.
+    compare_to: str | None = None
 
     @property
     def all_horizons(self) -> list[int]:
         return sorted(set(self.horizons) | (set(LONG_HORIZONS) if self.long else set()))
+
+    @property
+    def bootstrap(self) -> Bootstrap | None:
+        if self.bootstrap_resamples <= 0:
+            return None
+        return Bootstrap(self.bootstrap_resamples, self.bootstrap_seed, self.confidence)
 
 
 def _delta_timestamps(predictor: Predictor, meta: LeRobotDatasetMetadata, horizon: int) -> dict:
@@ -88,21 +118,213 @@ def _history_length(meta: LeRobotDatasetMetadata) -> int:
     return meta.features["observation.state"]["shape"][0] // 2 - 1
 
 
+def _dataset_history(meta: LeRobotDatasetMetadata, navigation: dict | None, root: str) -> int:
+    """L from the width of `observation.state`, refused where navigation.json says another L."""
+    shape = tuple(meta.features[STATE_KEY]["shape"])
+    if len(shape) != 1 or shape[0] < 4 or shape[0] % 2:
+        raise EvalError(
+            f"{root}: '{STATE_KEY}' has shape {shape}, not (2L+2,) for L past waypoints and a goal."
+        )
+    history = _history_length(meta)
+    said = (navigation or {}).get("history_length")
+    if said is not None and int(said) != history:
+        raise EvalError(
+            f"{root}: {NAVIGATION_METADATA} says history_length={said}, but '{STATE_KEY}' holds {shape[0]} "
+            f"values (2L+2, so history_length={history}); the dataset contradicts itself."
+        )
+    return history
+
+
+def _check_method_history(source: str, method: tuple[int | None, int | None], width: int, root: str) -> None:
+    """Refuse a method built for another number of past waypoints than the dataset holds (whose
+    navigation.json `_dataset_history` has already checked against its width).
+
+    A policy reading 2L+2 values of a state laid out for another L takes the goal for a waypoint, and
+    nothing downstream notices: the metrics would look valid.
+    """
+    history, expected_width = method
+    if expected_width is not None and expected_width != width:
+        raise EvalError(
+            f"{source} expects '{STATE_KEY}' of {expected_width} values (history_length={history}), but the "
+            f"dataset {root} has '{STATE_KEY}' of {width} values (history_length={width // 2 - 1})."
+        )
+    if history is not None and history != width // 2 - 1:
+        raise EvalError(
+            f"{source} has history_length={history}, but the dataset {root} has '{STATE_KEY}' of {width} "
+            f"values (history_length={width // 2 - 1})."
+        )
+
+
+def _goal_horizon_steps(navigation: dict | None, fps: float) -> int | None:
+    """How many steps ahead the dataset's goal lies, from navigation.json (None when it does not say)."""
+    if not navigation:
+        return None
+    if navigation.get("goal_horizon_steps") is not None:
+        return int(navigation["goal_horizon_steps"])
+    if navigation.get("goal_horizon_s") is not None:
+        return int(round(float(navigation["goal_horizon_s"]) * float(navigation.get("fps") or fps)))
+    return None
+
+
+def _frames_read(
+    episodes: np.ndarray, rows: np.ndarray, deltas: list[int], horizon: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """(state_read, action_read) bool masks over dataset rows: what the samples `rows` read.
+
+    Observations at `rows + deltas` and actions at `rows .. rows + horizon - 1`, clamped to each episode
+    the way LeRobot clamps (and pads) a window at an episode's ends.
+    """
+    n = episodes.size
+    change = np.flatnonzero(np.diff(episodes)) + 1
+    starts, ends = np.concatenate([[0], change]), np.concatenate([change, [n]]) - 1
+    run = np.searchsorted(starts, np.arange(n), side="right") - 1
+    first, last = starts[run][rows], ends[run][rows]
+    state = np.zeros(n, dtype=bool)
+    for d in deltas:
+        state[np.clip(rows + d, first, last)] = True
+    edges = np.zeros(n + 1, dtype=int)
+    np.add.at(edges, rows, 1)
+    np.add.at(edges, np.minimum(rows + horizon, last + 1), -1)
+    return state, np.cumsum(edges[:-1]) > 0
+
+
+def _read_columns(dataset: LeRobotDataset) -> dict[str, np.ndarray]:
+    """Frame index, episode, state and action of every row, read from the table (no images decoded)."""
+    columns = dataset.hf_dataset.select_columns(["index", "episode_index", STATE_KEY, ACTION_KEY])
+    data = columns.with_format("numpy")[:]
+    rows = len(data["index"])
+    return {
+        "index": np.asarray(data["index"], dtype=int),
+        "episode_index": np.asarray(data["episode_index"], dtype=int),
+        STATE_KEY: np.asarray(data[STATE_KEY], dtype=float).reshape(rows, -1),
+        ACTION_KEY: np.asarray(data[ACTION_KEY], dtype=float).reshape(rows, -1),
+    }
+
+
+def _refuse_non_finite(
+    data: dict[str, np.ndarray], rows: np.ndarray, deltas: list[int], horizon: int
+) -> None:
+    """Stop before predicting anything if a state or target the evaluation reads is NaN or inf.
+
+    A NaN target makes L2 NaN (or, averaged away, quietly wrong); naming the frame lets it be fixed.
+    """
+    read = dict(
+        zip((STATE_KEY, ACTION_KEY), _frames_read(data["episode_index"], rows, deltas, horizon), strict=True)
+    )
+    for key, role in ((STATE_KEY, "an observation"), (ACTION_KEY, "a target (composed into the future)")):
+        values = data[key]
+        bad = np.flatnonzero(read[key] & ~np.isfinite(values).all(axis=1))
+        if bad.size:
+            row = bad[0]
+            shown = [float(v) for v in values[row][~np.isfinite(values[row])][:3]]
+            raise EvalError(
+                f"'{key}' of dataset frame {data['index'][row]} (episode {data['episode_index'][row]}) holds "
+                f"non-finite values {shown}, read as {role} ({bad.size} such frames in all): fix or drop "
+                "those frames before evaluating on them."
+            )
+
+
+def recording_clusters(root: str | Path, episodes: np.ndarray) -> tuple[dict[int, str], str, str]:
+    """({episode: cluster id}, "recording" or "episode", a note): the unit the bootstrap resamples.
+
+    The converters name each episode's recording in meta/episode_sources.jsonl; episodes cut from one
+    recording are correlated, so they are resampled together. Without that file each episode is its own
+    cluster, which is honest only if episodes are independent: the note says so in metrics.json.
+    """
+    path = Path(root) / EPISODE_SOURCES
+    sources: dict[int, str] = {}
+    if path.is_file():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                entry = json.loads(line)
+                if entry.get("recording") is not None:
+                    sources[int(entry["episode_index"])] = str(entry["recording"])
+    wanted = sorted({int(e) for e in np.asarray(episodes).tolist()})
+    missing = [e for e in wanted if e not in sources]
+    if not missing:
+        return {e: sources[e] for e in wanted}, "recording", f"recordings named in {EPISODE_SOURCES}"
+    if sources:
+        reason = f"{EPISODE_SOURCES} names no recording for episodes {missing[:5]}"
+    else:
+        reason = f"no {EPISODE_SOURCES} names the recording of each episode"
+    note = (
+        f"{reason}: each episode is resampled as its own cluster (episodes cut from one recording are "
+        "correlated, so the intervals may be too narrow)"
+    )
+    return {e: f"episode {e}" for e in wanted}, "episode", note
+
+
+def _write_atomic(path: Path, text: str) -> None:
+    """Write next to `path`, then rename: a reader sees the old file, the whole new one, or none."""
+    partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
+    partial.write_text(text)
+    os.replace(partial, path)
+
+
+def _compared_name(other: Path, out: Path) -> str:
+    """The other method's name, refusing a folder whose evaluation is not complete."""
+    if other.resolve() == out.resolve():
+        raise EvalError(f"--compare_to={other} is this evaluation's own --output_dir.")
+    if not (other / METRICS_FILE).is_file():
+        raise EvalError(
+            f"--compare_to={other} has no {METRICS_FILE}: that evaluation did not finish (or it is no "
+            "autotraces-eval output folder)."
+        )
+    return str(json.loads((other / METRICS_FILE).read_text()).get("policy") or other.name)
+
+
+def _check_same_samples(other: Path, frames: np.ndarray) -> None:
+    """Refuse a comparison before running when the other evaluation covered other dataset frames."""
+    with np.load(other / "predictions.npz") as arrays:
+        theirs = arrays["index"] if "index" in arrays else None
+    if theirs is None or theirs.size != frames.size or set(theirs.tolist()) != set(frames.tolist()):
+        count = "unknown" if theirs is None else theirs.size
+        raise EvalError(
+            f"--compare_to={other} was evaluated on {count} samples and this run evaluates {frames.size} "
+            "other or partly other ones; a paired comparison needs the same samples (same dataset and "
+            "--max_samples)."
+        )
+
+
 def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     """Run the evaluation and write every output; returns the metrics.json content.
 
-    `predictor` reuses a loaded model (a suite evaluates one checkpoint on several test sets).
+    `predictor` reuses a loaded model (a suite evaluates one checkpoint on several test sets). Inputs
+    that would make the numbers meaningless raise EvalError before anything is written.
     """
     if not cfg.dataset.root:
-        raise ValueError("--dataset.root=TEST_DATASET is required.")
+        raise EvalError("--dataset.root=TEST_DATASET is required.")
     meta = LeRobotDatasetMetadata(cfg.dataset.repo_id, root=cfg.dataset.root)
-    if "observation.state" not in meta.features or "action" not in meta.features:
-        raise ValueError(f"{cfg.dataset.root} is not in the AutoTraces dataset contract (state and action).")
-    history_length = _history_length(meta)
+    if STATE_KEY not in meta.features or ACTION_KEY not in meta.features:
+        raise EvalError(f"{cfg.dataset.root} is not in the AutoTraces dataset contract (state and action).")
+    navigation = read_navigation_metadata(cfg.dataset.root)
+    history_length = _dataset_history(meta, navigation, cfg.dataset.root)
+    width = 2 * history_length + 2
     if predictor is None:
-        predictor = make_predictor(cfg.policy.path, cfg.baseline, history_length, cfg.device)
+        config = None
+        if cfg.policy.path is not None and cfg.baseline is None:
+            config = load_policy_config(cfg.policy.path, cfg.device, cfg.trust_remote_code)
+            source = f"the checkpoint {cfg.policy.path}"
+            _check_method_history(source, expected_state(config), width, cfg.dataset.root)
+        predictor = make_predictor(
+            cfg.policy.path, cfg.baseline, history_length, cfg.device, cfg.trust_remote_code, config
+        )
+    method = (predictor.history_length, predictor.state_width)
+    _check_method_history(f"the method {predictor.name}", method, width, cfg.dataset.root)
+    out = Path(cfg.output_dir)
+    other_name = _compared_name(Path(cfg.compare_to), out) if cfg.compare_to else None
     name = cfg.name or predictor.name
     horizons = cfg.all_horizons
+    goal_steps = _goal_horizon_steps(navigation, meta.fps)
+    if goal_steps is not None and goal_steps <= max(horizons):
+        logger.warning(
+            "The dataset's goal lies %d steps ahead (%s), not beyond the largest horizon T=%d: at T >= %d "
+            "the goal is one of the targets, so copying it scores (see goal_in_targets).",
+            goal_steps,
+            NAVIGATION_METADATA,
+            max(horizons),
+            goal_steps,
+        )
     dataset = LeRobotDataset(
         cfg.dataset.repo_id,
         root=cfg.dataset.root,
@@ -111,6 +333,15 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     indices = np.arange(len(dataset))
     if cfg.max_samples is not None and cfg.max_samples < len(indices):
         indices = np.linspace(0, len(dataset) - 1, cfg.max_samples).round().astype(int)
+    columns = _read_columns(dataset)
+    _refuse_non_finite(columns, indices, predictor.observation_delta_indices or [0], max(horizons))
+    if cfg.compare_to:
+        _check_same_samples(Path(cfg.compare_to), columns["index"][indices])
+    cluster_of, cluster_kind, cluster_note = recording_clusters(
+        cfg.dataset.root, columns["episode_index"][indices]
+    )
+    out.mkdir(parents=True, exist_ok=True)
+    (out / METRICS_FILE).unlink(missing_ok=True)  # from an earlier run: these outputs are not it
     loader = torch.utils.data.DataLoader(
         torch.utils.data.Subset(dataset, indices.tolist()),
         batch_size=cfg.batch_size,
@@ -118,13 +349,19 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
         collate_fn=lerobot_collate_fn,
     )
     accumulators = {h: HorizonAccumulator(h) for h in horizons}
-    saved: dict[str, list[np.ndarray]] = {"index": [], "history": [], "goal": [], "truth": [], "valid": []}
-    saved.update({f"pred_{h}": [] for h in horizons} | {f"executed_{h}": [] for h in horizons})
+    keys = ["index", "episode_index", "cluster", "history", "goal", "truth", "valid"]
+    keys += [f"{kind}_{h}" for h in horizons for kind in ("pred", "executed", "L2", "L1", "FDE", "IEAcc")]
+    saved: dict[str, list[np.ndarray]] = {k: [] for k in keys}
     latencies: list[float] = []
     predict_seconds, trajectories = 0.0, 0
     for batch in tqdm(loader, desc=f"eval {name}"):
         truth = compose_actions(batch["action"].float())[..., :2].numpy()
         valid = (~batch["action_is_pad"].bool()).long().cumprod(dim=1).sum(dim=1).numpy()
+        state = batch[STATE_KEY].float()
+        state = state[:, -1] if state.dim() == 3 else state
+        history, goal = (part.numpy() for part in split_state(state, history_length))
+        episodes = batch["episode_index"].numpy()
+        clusters = np.array([cluster_of[int(e)] for e in episodes])
         observation = {
             k: v for k, v in batch.items() if k.startswith("observation.") and not k.endswith("_is_pad")
         }
@@ -144,48 +381,90 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
                     truth[full],
                     prediction.executed[full],
                     prediction.tokens[full],
+                    goal=goal[full],
+                    clusters=clusters[full],
                 )
             padded = np.full((size, max(horizons), 2), np.nan)
             padded[:, :h] = prediction.waypoints
             saved[f"pred_{h}"].append(padded)
             saved[f"executed_{h}"].append(prediction.executed)
-        state = batch["observation.state"].float()
-        state = state[:, -1] if state.dim() == 3 else state
-        history, goal = split_state(state, history_length)
-        saved["history"].append(history.numpy())
-        saved["goal"].append(goal.numpy())
+            # Per-sample values for paired comparisons; NaN where the sample has fewer than T real steps.
+            per_sample = sample_errors(prediction.waypoints, truth, h)
+            per_sample["IEAcc"] = prediction.executed.astype(float)
+            for metric, values in per_sample.items():
+                saved[f"{metric}_{h}"].append(np.where(full, values, np.nan))
+        saved["history"].append(history)
+        saved["goal"].append(goal)
         saved["truth"].append(truth)
         saved["valid"].append(valid)
         saved["index"].append(batch["index"].numpy())
+        saved["episode_index"].append(episodes)
+        saved["cluster"].append(clusters)
 
+    arrays = {k: np.concatenate(v) for k, v in saved.items()}
+    bootstrap = cfg.bootstrap
     metrics = {
         "policy": name,
         "dataset": str(cfg.dataset.root),
-        "horizons": {str(h): accumulators[h].summary() for h in horizons},
+        "horizons": {str(h): accumulators[h].summary(bootstrap) for h in horizons},
+        "n_recordings": int(np.unique(arrays["cluster"]).size),
+        "bootstrap": {
+            **(asdict(bootstrap) if bootstrap else {"resamples": 0}),
+            "cluster": cluster_kind,
+            "cluster_note": cluster_note,
+        },
+        "goal_horizon_steps": goal_steps,
         "latency_ms": {"p50": percentile_ms(latencies, 50), "p95": percentile_ms(latencies, 95)},
         "throughput_trajectories_per_s": trajectories / predict_seconds if predict_seconds else 0.0,
         "generates_tokens": predictor.generates_tokens,
         "device": cfg.device,
     }
-    out = Path(cfg.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    if cfg.compare_to:
+        metrics["comparison"] = {
+            "against": other_name,
+            "output_dir": str(cfg.compare_to),
+            "horizons": compare_predictions(
+                arrays, cfg.compare_to, names=(name, other_name), bootstrap=bootstrap
+            ),
+        }
     write_tables([metrics], out)
-    arrays = {k: np.concatenate(v) for k, v in saved.items()}
     np.savez_compressed(out / "predictions.npz", **arrays)
-    camera = (read_navigation_metadata(cfg.dataset.root) or {}).get("camera")
+    camera = (navigation or {}).get("camera")
     plot_cases({name: arrays}, arrays, horizons, out / "cases.png", camera=camera, dataset=dataset)
     plot_l2_against_horizon([metrics], out / "l2_vs_horizon.png")
-    logger.info("Wrote %s", out / "metrics.json")
+    _write_atomic(out / METRICS_FILE, json.dumps(metrics, indent=2))
+    logger.info("Wrote %s", out / METRICS_FILE)
     return metrics
 
 
 @draccus.wrap()
 def main(cfg: EvalConfig) -> None:
     logging.basicConfig(level=logging.INFO)
-    metrics = evaluate(cfg)
+    try:
+        metrics = evaluate(cfg)
+    except EvalError as err:
+        sys.exit(f"autotraces-eval: {err}")
     for h, row in metrics["horizons"].items():
-        logger.info("T=%s  L2=%s  L1=%s  IEAcc=%s  n=%d", h, row["L2"], row["L1"], row["IEAcc"], row["n"])
+        logger.info(
+            "T=%s  L2=%s %s  L1=%s  IEAcc=%s  n=%d (%s recordings)",
+            h,
+            row["L2"],
+            row["L2_ci"],
+            row["L1"],
+            row["IEAcc"],
+            row["n"],
+            row["n_recordings"],
+        )
+    for h, row in metrics.get("comparison", {}).get("horizons", {}).items():
+        for metric, diff in row.items():
+            logger.info(
+                "T=%s %s: %+.4f %s: %s",
+                h,
+                metric,
+                diff["difference"] or 0.0,
+                diff["difference_ci"],
+                diff["verdict"],
+            )
 
 
 if __name__ == "__main__":

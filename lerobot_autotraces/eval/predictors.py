@@ -12,11 +12,13 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from lerobot.utils.import_utils import register_third_party_plugins
 
 from ..geometry import compose_actions
-from .baselines import baseline_prediction
+from .baselines import BASELINES, baseline_prediction
+from .metrics import EvalError
 
 logger = logging.getLogger(__name__)
 
 ACTION_KEY = "action"
+STATE_KEY = "observation.state"
 
 
 @dataclass
@@ -35,6 +37,9 @@ class Predictor(ABC):
     # Delta indices (frames) of the observations it reads; None = the current frame only.
     observation_delta_indices: list[int] | None = None
     generates_tokens: bool = False
+    # What it was built for, checked against the dataset (None = takes whatever the dataset has).
+    history_length: int | None = None
+    state_width: int | None = None
 
     @abstractmethod
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
@@ -49,6 +54,7 @@ class BaselinePredictor(Predictor):
     def __init__(self, name: str, history_length: int):
         self.name = name
         self.history_length = history_length
+        self.state_width = 2 * history_length + 2
 
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
         state = batch["observation.state"].float().numpy()
@@ -61,17 +67,44 @@ class BaselinePredictor(Predictor):
         }
 
 
+def load_policy_config(
+    path: str | Path, device: str = "cpu", trust_remote_code: bool = False
+) -> PreTrainedConfig:
+    """The checkpoint's config alone: enough to refuse a mismatched dataset before loading any weights."""
+    register_third_party_plugins()
+    config = PreTrainedConfig.from_pretrained(path)
+    config.device = device
+    if hasattr(config, "trust_remote_code"):
+        config.trust_remote_code = trust_remote_code  # the user's word, never the checkpoint's
+    return config
+
+
+def expected_state(config: PreTrainedConfig) -> tuple[int | None, int | None]:
+    """(history_length L, `observation.state` width 2L+2) the checkpoint was trained on; None if unknown."""
+    state = config.input_features.get(STATE_KEY) if config.input_features else None
+    width = int(state.shape[0]) if state is not None and len(state.shape) == 1 else None
+    history = getattr(config, "history_length", None)
+    if history is None and width is not None:
+        history = width // 2 - 1
+    return (None if history is None else int(history)), width
+
+
 class PolicyPredictor(Predictor):
     """Any LeRobot policy checkpoint whose `action` follows the dataset contract, with its processors."""
 
-    def __init__(self, path: str | Path, device: str = "cpu"):
-        register_third_party_plugins()
-        config = PreTrainedConfig.from_pretrained(path)
-        config.device = device
+    def __init__(
+        self,
+        path: str | Path,
+        device: str = "cpu",
+        trust_remote_code: bool = False,
+        config: PreTrainedConfig | None = None,
+    ):
+        if config is None:
+            config = load_policy_config(path, device, trust_remote_code)
         action = config.output_features.get(ACTION_KEY)
         if action is None or tuple(action.shape) != (3,):
             shape = None if action is None else tuple(action.shape)
-            raise ValueError(
+            raise EvalError(
                 f"{path}: the policy's '{ACTION_KEY}' has shape {shape}; the dataset contract needs (3,) = "
                 "(dx, dy, dyaw) per step, so its output cannot be composed into waypoints."
             )
@@ -84,6 +117,7 @@ class PolicyPredictor(Predictor):
         self.config = config
         self.observation_delta_indices = config.observation_delta_indices
         self.generates_tokens = config.type == "autotraces" and config.trajectory_mode != "fixed"
+        self.history_length, self.state_width = expected_state(config)
 
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
         if self.config.type == "autotraces":
@@ -123,11 +157,21 @@ class PolicyPredictor(Predictor):
 
 
 def make_predictor(
-    policy_path: str | None, baseline: str | None, history_length: int, device: str
+    policy_path: str | None,
+    baseline: str | None,
+    history_length: int,
+    device: str,
+    trust_remote_code: bool = False,
+    config: PreTrainedConfig | None = None,
 ) -> Predictor:
-    """The method named on the command line: a checkpoint path / hub id, or a built-in baseline."""
+    """The method named on the command line: a checkpoint path / hub id, or a built-in baseline.
+
+    `config`: the checkpoint's config when already read (evaluate checks it against the dataset first).
+    """
     if (policy_path is None) == (baseline is None):
-        raise ValueError("Give exactly one of --policy.path=CHECKPOINT or --baseline=NAME.")
+        raise EvalError("give exactly one of --policy.path=CHECKPOINT or --baseline=NAME.")
     if baseline is not None:
+        if baseline not in BASELINES:
+            raise EvalError(f"unknown baseline {baseline!r}; choose one of {sorted(BASELINES)}.")
         return BaselinePredictor(baseline, history_length)
-    return PolicyPredictor(policy_path, device)
+    return PolicyPredictor(policy_path, device, trust_remote_code, config)

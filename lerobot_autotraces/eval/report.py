@@ -1,9 +1,12 @@
-"""Tables laid out like the paper's (Tables 1-3): methods as rows, L2 / L1 per horizon."""
+"""Tables laid out like the paper's (Tables 1-3): methods as rows, L2 / L1 per horizon, each mean with its
+95 % cluster-bootstrap interval, so a difference smaller than the interval is not read as a ranking."""
 
 import csv
 from pathlib import Path
 
-COLUMNS = ("L2", "L1", "FDE", "IEAcc", "TPR", "L2@S", "L1@S", "n")
+COLUMNS = ("L2", "L1", "FDE", "IEAcc", "TPR", "L2@S", "L1@S", "goal_in_targets", "n", "n_recordings")
+# Columns with a `<name>_ci` interval in metrics.json.
+CI_COLUMNS = ("L2", "L1", "FDE", "IEAcc", "L2@S", "L1@S")
 
 
 def _fmt(value, digits: int = 3) -> str:
@@ -14,8 +17,24 @@ def _fmt(value, digits: int = 3) -> str:
     return f"{value:.{digits}f}"
 
 
+def _pm(row: dict, key: str) -> str:
+    """'0.379 ± 0.040': the mean and half the interval's width (the interval itself is in metrics.json)."""
+    ci = row.get(f"{key}_ci")
+    if row.get(key) is None or ci is None:
+        return _fmt(row.get(key))
+    return f"{_fmt(row[key])} ± {(ci[1] - ci[0]) / 2:.3f}"
+
+
+def _interval(row: dict, key: str) -> str:
+    """'0.379 [0.341, 0.420]': the mean and its percentile interval (not symmetric in general)."""
+    ci = row.get(f"{key}_ci")
+    if row.get(key) is None or ci is None:
+        return _fmt(row.get(key))
+    return f"{_fmt(row[key])} [{_fmt(ci[0])}, {_fmt(ci[1])}]"
+
+
 def paper_table(results: list[dict]) -> str:
-    """Markdown: | Method | T=5 L2 | T=5 L1 | ... | (the layout of the paper's Table 1)."""
+    """Markdown: | Method | T=5 L2 | T=5 L1 | ... | (the layout of the paper's Table 1), mean ± half-CI."""
     horizons = sorted({int(h) for r in results for h in r["horizons"]})
     head = "| Method | " + " | ".join(f"T={h} L2 (m) | T={h} L1 (m)" for h in horizons) + " |"
     rule = "|---|" + "---|---|" * len(horizons)
@@ -24,41 +43,89 @@ def paper_table(results: list[dict]) -> str:
         cells = []
         for h in horizons:
             row = r["horizons"].get(str(h), {})
-            cells += [_fmt(row.get("L2")), _fmt(row.get("L1"))]
+            cells += [_pm(row, "L2"), _pm(row, "L1")]
         rows.append(f"| {r['policy']} | " + " | ".join(cells) + " |")
     return "\n".join([head, rule, *rows])
 
 
 def detail_table(results: list[dict]) -> str:
-    """Markdown: every metric per method and horizon, with latency."""
+    """Markdown: every metric per method and horizon ([95 % interval]), with latency."""
     head = "| Method | T | " + " | ".join(COLUMNS) + " | latency p50 (ms) | latency p95 (ms) |"
     rule = "|---|---|" + "---|" * (len(COLUMNS) + 2)
     rows = []
     for r in results:
         for h, row in sorted(r["horizons"].items(), key=lambda kv: int(kv[0])):
-            cells = [_fmt(row.get(c)) for c in COLUMNS]
+            cells = [_interval(row, c) if c in CI_COLUMNS else _fmt(row.get(c)) for c in COLUMNS]
             latency = [_fmt(r["latency_ms"]["p50"], 1), _fmt(r["latency_ms"]["p95"], 1)]
             rows.append(f"| {r['policy']} | {h} | " + " | ".join(cells + latency) + " |")
     return "\n".join([head, rule, *rows])
 
 
+def statistics_note(results: list[dict]) -> str:
+    """One line per method: what the intervals resample, and how many recordings there are."""
+    lines = []
+    for r in results:
+        bootstrap = r.get("bootstrap")
+        if not bootstrap or not bootstrap.get("resamples"):
+            continue
+        lines.append(
+            f"- {r['policy']}: {bootstrap['level'] * 100:g} % intervals from {bootstrap['resamples']} "
+            f"resamples of {r.get('n_recordings')} clusters ({bootstrap['cluster']}s; "
+            f"{bootstrap['cluster_note']})."
+        )
+    return "\n".join(lines)
+
+
+def comparison_table(result: dict) -> str:
+    """Markdown: the paired differences of `result` against the method in its `comparison`."""
+    comparison = result["comparison"]
+    a, b = result["policy"], comparison["against"]
+    head = f"| T | metric | {a} - {b} | 95 % interval | n | recordings | verdict |"
+    rows = [head, "|---|---|---|---|---|---|---|"]
+    for h, metrics in sorted(comparison["horizons"].items(), key=lambda kv: int(kv[0])):
+        for metric, d in metrics.items():
+            ci = d["difference_ci"]
+            interval = "-" if ci is None else f"[{ci[0]:+.3f}, {ci[1]:+.3f}]"
+            difference = "-" if d["difference"] is None else f"{d['difference']:+.3f}"
+            rows.append(
+                f"| {h} | {metric} | {difference} | {interval} | {d['n']} | {d['n_recordings']} | "
+                f"{d['verdict']} |"
+            )
+    return "\n".join(rows)
+
+
 def write_tables(results: list[dict], out: Path) -> None:
-    """OUT/metrics.md (both tables) and OUT/metrics.csv (one row per method and horizon)."""
+    """OUT/metrics.md (both tables, any paired comparison) and OUT/metrics.csv (a row per method and T)."""
     datasets = sorted({r["dataset"] for r in results})
     text = f"# Open-loop evaluation\n\nTest data: {', '.join(datasets)}\n\n"
     text += paper_table(results) + "\n\n" + detail_table(results) + "\n"
+    note = statistics_note(results)
+    if note:
+        text += (
+            "\nMean ± half the width of the interval; the detailed table gives the interval.\n" + note + "\n"
+        )
+    for r in results:
+        if r.get("comparison"):
+            text += f"\n## Paired differences: {r['policy']} against {r['comparison']['against']}\n\n"
+            text += "A method beats the other only where the interval excludes zero.\n\n"
+            text += comparison_table(r) + "\n"
     (out / "metrics.md").write_text(text)
+    intervals = [f"{c}_ci_{end}" for c in CI_COLUMNS for end in ("low", "high")]
     with open(out / "metrics.csv", "w", newline="") as f:
         writer = csv.writer(f)
-        writer.writerow(["policy", "dataset", "horizon", *COLUMNS, "latency_p50_ms", "latency_p95_ms"])
+        writer.writerow(
+            ["policy", "dataset", "horizon", *COLUMNS, *intervals, "latency_p50_ms", "latency_p95_ms"]
+        )
         for r in results:
             for h, row in sorted(r["horizons"].items(), key=lambda kv: int(kv[0])):
+                bounds = [(row.get(f"{c}_ci") or [None, None])[k] for c in CI_COLUMNS for k in (0, 1)]
                 writer.writerow(
                     [
                         r["policy"],
                         r["dataset"],
                         h,
                         *[row.get(c) for c in COLUMNS],
+                        *bounds,
                         r["latency_ms"]["p50"],
                         r["latency_ms"]["p95"],
                     ]
