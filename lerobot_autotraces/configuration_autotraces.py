@@ -7,6 +7,7 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode
 
 from .optim import AutoTracesAdamWConfig, CosineWithWarmupRatioSchedulerConfig
+from .point_coordinates import POINT_COORDINATES
 
 logger = logging.getLogger(__name__)
 
@@ -27,7 +28,8 @@ class AutoTracesConfig(PreTrainedConfig):
     backbone: str = "smollm2"
     # Hub revision of the backbone (commit, branch or tag).
     backbone_revision: str | None = None
-    # Allow custom modelling code shipped with a hub backbone (never needed for the supported families).
+    # Run custom modelling code shipped with a hub backbone (never needed for the supported families).
+    # Command line only: never saved, and a checkpoint whose config.json sets it is refused.
     trust_remote_code: bool = False
     # Training stage: 1 = chain-of-thought rationale text, 2 = trajectory.
     stage: int = 2
@@ -81,6 +83,9 @@ class AutoTracesConfig(PreTrainedConfig):
     # Add each waypoint's time step and the answer waypoints still to come to its PointEncoder input,
     # so the LLM closes an answer after exactly T points; False = the paper's coordinates-only encoder.
     point_time_encoding: bool = True
+    # What the PointEncoder reads and the PointHead regresses: `metres` (raw), `normalized` (divided by
+    # the dataset's waypoint scale, saved with the checkpoint) or `increments` (the head regresses steps).
+    point_coordinates: str = "metres"
     # Hidden width of the PointEncoder MLP.
     point_encoder_hidden: int = 1024
     # Hidden width of the PointHead MLP.
@@ -145,10 +150,22 @@ class AutoTracesConfig(PreTrainedConfig):
             )
         if not 1 <= self.inference_horizon <= self.max_horizon:
             raise ValueError(f"inference_horizon must be in [1, {self.max_horizon}].")
+        if self.point_coordinates not in POINT_COORDINATES:
+            raise ValueError(
+                f"point_coordinates must be one of {POINT_COORDINATES}, got {self.point_coordinates!r}."
+            )
         if self.dtype not in ("float32", "bfloat16", "float16"):
             raise ValueError(f"dtype must be float32, bfloat16 or float16, got {self.dtype!r}.")
         if self.video_frames < 1 or self.video_frame_stride < 1:
             raise ValueError("video_frames and video_frame_stride must be >= 1.")
+
+    def _save_pretrained(self, save_directory) -> None:
+        """config.json never carries `trust_remote_code`: a checkpoint cannot grant it to whoever loads it."""
+        trust, self.trust_remote_code = self.trust_remote_code, False
+        try:
+            super()._save_pretrained(save_directory)
+        finally:
+            self.trust_remote_code = trust
 
     @property
     def learning_rate(self) -> float:

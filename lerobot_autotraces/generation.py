@@ -41,7 +41,7 @@ def generate(
     logits: Callable[[Tensor], Tensor],
     embed: Callable[[Tensor], Tensor],
     point_encoder: Callable[[Tensor, Tensor, Tensor], Tensor],
-    point_head: Callable[[Tensor], Tensor],
+    point_head: Callable[[Tensor, Tensor], Tensor],
     inputs_embeds: Tensor,
     attention_mask: Tensor,
     horizons: Tensor,
@@ -54,6 +54,8 @@ def generate(
     """Prefill once on a left-padded batch, then one cached step per token until EOS or the cap.
 
     `horizons` are the requested T per sample: each fed-back point carries its step and countdown.
+    `point_head(hidden, previous)` gives a waypoint in metres from the hidden state and the sample's
+    previous answer waypoint (the origin before the first); `point_encoder` reads metres.
     """
     batch_size = inputs_embeds.shape[0]
     device = inputs_embeds.device
@@ -68,13 +70,14 @@ def generate(
     finished = torch.zeros(batch_size, dtype=torch.bool, device=device)
     horizons = horizons.to(device)
     points_so_far = torch.zeros(batch_size, dtype=torch.long, device=device)
+    previous = torch.zeros(batch_size, 2, device=device)
     for _ in range(max_new_tokens):
         step_logits = logits(last_hidden).float()
         if banned:
             step_logits[:, banned] = float("-inf")
         next_token = step_logits.argmax(dim=-1)
         is_point = (next_token == token_ids.point) & ~finished
-        xy = point_head(last_hidden) if bool(is_point.any()) else None
+        xy = point_head(last_hidden, previous) if bool(is_point.any()) else None
         for i in torch.nonzero(~finished).flatten().tolist():
             tokens[i].append(int(next_token[i]))
             if is_point[i]:
@@ -84,6 +87,7 @@ def generate(
             break
         step_embeds = embed(next_token[:, None])
         if xy is not None:
+            previous = torch.where(is_point[:, None], xy.to(previous), previous)
             points_so_far += is_point.long()
             times, known = answer_point_times(points_so_far, horizons)
             encoded = point_encoder(xy, times, known)[:, None].to(step_embeds)

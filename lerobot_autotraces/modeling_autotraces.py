@@ -8,14 +8,16 @@ import torch
 import torch.nn.functional as F
 from lerobot.policies.pretrained import PreTrainedPolicy
 from peft import LoraConfig, get_peft_model
-from safetensors.torch import load_file, save_file
+from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from .backbones import load_backbone
-from .configuration_autotraces import AutoTracesConfig
+from .checkpoint_files import load_weights, refuse_checkpoint_remote_code
+from .configuration_autotraces import STATE_KEY, AutoTracesConfig
 from .dataset_contract import apply_dataset_metadata
 from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold_last, point_answer_executed
 from .geometry import waypoints_to_actions
+from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
 from .processor_autotraces import INDEX_KEY, RATIONALE_PREFIX, TRAJECTORY_PREFIX, VIDEO_KEY
 from .prompt import IGNORE_INDEX
@@ -66,6 +68,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
             revision=config.backbone_revision,
             trust_remote_code=config.trust_remote_code,
         )
+        # The opt-in covers this load only: it is never written into config.json or train_config.json.
+        config.trust_remote_code = False
         self.backbone = backbone
         self.tokenizer = backbone.processor.tokenizer
         self.token_ids = add_trajectory_tokens(self.tokenizer)
@@ -81,6 +85,10 @@ class AutoTracesPolicy(PreTrainedPolicy):
             longest_answer=config.max_horizon if config.point_time_encoding else None,
         )
         self.point_head = PointHead(hidden, config.point_head_hidden)
+        state_stats = (dataset_stats or {}).get(STATE_KEY)
+        self.point_coordinates = PointCoordinates(
+            config.point_coordinates, waypoint_scale(state_stats, config.history_length)
+        )
         # Input embedding of the `fixed` mode's placeholders (one learned query, UrbanGPT-style).
         self.point_query = nn.Parameter(torch.zeros(hidden))
         self.point_query.requires_grad_(config.trajectory_mode == "fixed")
@@ -160,7 +168,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if bool(point_mask.any()):
             # Only the `<point>` positions are encoded, not every position of the batch.
             encoded = self.point_encoder(
-                inputs["point_values"][point_mask],
+                self.point_coordinates.encoder_input(inputs["point_values"][point_mask]),
                 inputs["point_times"][point_mask],
                 inputs["point_times_known"][point_mask],
             ).to(embeds.dtype)
@@ -211,15 +219,27 @@ class AutoTracesPolicy(PreTrainedPolicy):
         target_mask = inputs["target_mask"]
         per_sample_l1 = torch.zeros(hidden.shape[0], device=hidden.device)
         if self.config.stage == 2 and bool(target_mask.any()):
-            predicted = self.point_head(hidden[target_mask])
-            point_l1 = (predicted - inputs["point_targets"][target_mask].float()).abs().sum(-1)
+            targets = inputs["point_targets"][target_mask].float()
             rows = target_mask.nonzero()[:, 0]
+            # Teacher forcing: the waypoint before each target is the ground truth's.
+            predicted = self.point_coordinates.to_metres(
+                self.point_head(hidden[target_mask]), previous_in_row(targets, rows)
+            )
+            point_l1 = (predicted - targets).abs().sum(-1)
             per_sample_l1 = per_sample_l1.index_add(0, rows, point_l1) / target_mask.sum(1).clamp(min=1)
             point_loss = point_l1.mean()
         else:
             point_loss = zero
         cfg = self.config
         loss = cfg.text_loss_weight * text_loss + cfg.point_loss_weight * point_loss
+        if not bool(torch.isfinite(loss.detach())):
+            frames = batch.get(INDEX_KEY)
+            raise FloatingPointError(
+                f"The loss is non-finite (text {float(text_loss):.4g}, point {float(point_loss):.4g}) on "
+                f"dataset frames {frames.tolist() if frames is not None else '?'} with finite inputs: the "
+                "weights or the learning rate diverged. Stopped before the optimizer applies it; lower "
+                "--policy.optimizer_lr or resume from an earlier checkpoint."
+            )
         info = {"text_loss": float(text_loss.detach()), "point_loss": float(point_loss.detach())}
         if reduction == "none":
             return cfg.text_loss_weight * per_sample_ce + cfg.point_loss_weight * per_sample_l1, info
@@ -275,8 +295,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
             decode=self.backbone.decode,
             logits=logits or self.backbone.logits,
             embed=self.backbone.embed,
-            point_encoder=self.point_encoder,
-            point_head=self.point_head,
+            point_encoder=self._encode_metres,
+            point_head=self._decode_metres,
             inputs_embeds=self.input_embeddings(inputs),
             attention_mask=inputs["attention_mask"],
             horizons=inputs["horizon"],
@@ -286,6 +306,12 @@ class AutoTracesPolicy(PreTrainedPolicy):
             max_new_tokens=max_new_tokens,
             allow_points=allow_points,
         )
+
+    def _encode_metres(self, points: Tensor, times: Tensor, times_known: Tensor) -> Tensor:
+        return self.point_encoder(self.point_coordinates.encoder_input(points), times, times_known)
+
+    def _decode_metres(self, hidden: Tensor, previous: Tensor) -> Tensor:
+        return self.point_coordinates.to_metres(self.point_head(hidden), previous)
 
     @torch.no_grad()
     def predict_trajectory(self, batch: dict) -> TrajectoryPrediction:
@@ -317,7 +343,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
         """One pass: the PointHead reads every placeholder's hidden state at once."""
         hidden = self._hidden_states(inputs)
         placeholders = (inputs["input_ids"] == self.token_ids.point) & ~inputs["point_input_mask"]
-        points = self.point_head(hidden[placeholders]).reshape(hidden.shape[0], -1, 2).cpu()
+        outputs = self.point_head(hidden[placeholders]).reshape(hidden.shape[0], -1, 2)
+        points = self.point_coordinates.cumulative_to_metres(outputs).cpu()
         longest = int(horizons.max())
         waypoints = points[:, :longest]
         num_tokens = torch.full((len(horizons),), points.shape[1] + 2)
@@ -359,17 +386,33 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if not self.backbone.weights_reproducible:
             return {k: v.contiguous() for k, v in state.items()}
         trainable = {name for name, p in self.named_parameters() if p.requires_grad}
-        trainable |= {"point_query"}
+        trainable |= {"point_query", "point_coordinates.scale"}
         return {k: v.contiguous() for k, v in state.items() if k in trainable}
 
     def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
-        self.config._save_pretrained(save_directory)
         weights = self._weights_to_save() if state_dict is None else state_dict
+        broken = [name for name, value in weights.items() if not bool(torch.isfinite(value.float()).all())]
+        if broken:
+            raise FloatingPointError(
+                f"Refusing to save a checkpoint to {save_directory}: {len(broken)} of {len(weights)} tensors "
+                f"hold NaN or inf ({', '.join(broken[:3])}, ...)."
+            )
+        self.config._save_pretrained(save_directory)
         save_file(weights, str(Path(save_directory) / WEIGHTS_FILE))
 
     @classmethod
+    def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs) -> "AutoTracesPolicy":
+        """Load a checkpoint; one whose config.json asks to run a backbone's custom code is refused."""
+        refuse_checkpoint_remote_code(
+            pretrained_name_or_path,
+            revision=kwargs.get("revision"),
+            local_files_only=kwargs.get("local_files_only", False),
+        )
+        return super().from_pretrained(pretrained_name_or_path, **kwargs)
+
+    @classmethod
     def _load_as_safetensor(cls, model: "AutoTracesPolicy", model_file: str, map_location: str, strict: bool):
-        weights = load_file(model_file, device="cpu")
+        weights = load_weights(model_file)
         missing, unexpected = model.load_state_dict(weights, strict=False)
         if unexpected:
             raise ValueError(

@@ -20,7 +20,8 @@ from lerobot.processor import (
 from torch import Tensor
 
 from .backbones import load_processor
-from .configuration_autotraces import STATE_KEY, AutoTracesConfig
+from .configuration_autotraces import ACTION_KEY, STATE_KEY, AutoTracesConfig
+from .finite_inputs import check_finite
 from .geometry import compose_actions, split_state
 from .prompt import PromptBuilder
 from .rationale import batch_rationales, load_rationale_table, training_dataset_root
@@ -183,6 +184,7 @@ class AutoTracesPromptStep(ProcessorStep):
         video = observation[self.video_key]
         video = video.unsqueeze(1) if video.dim() == 4 else video
         batch_size = state.shape[0]
+        check_finite(state, STATE_KEY, data)
         history, goal = split_state(state.float().cpu(), self.history_length)
 
         future, valid = None, None
@@ -191,7 +193,9 @@ class AutoTracesPromptStep(ProcessorStep):
             pad = data.get("action_is_pad")
             pad = torch.zeros(chunk.shape[:2], dtype=torch.bool) if pad is None else pad.cpu().bool()
             # Waypoints after the first padded step are not real: count the leading valid ones.
-            valid = (~pad).long().cumprod(dim=1).sum(dim=1)
+            real = (~pad).long().cumprod(dim=1)
+            check_finite(chunk, ACTION_KEY, data, valid=real.bool())
+            valid = real.sum(dim=1)
             future = compose_actions(chunk)[..., :2]
         horizons = self._horizons(transition.get(TransitionKey.INFO) or {}, batch_size, valid)
         tasks = data.get("task") or [self.default_task] * batch_size

@@ -1,4 +1,10 @@
 import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
 
 from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark
 
@@ -63,3 +69,65 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
     again = run_benchmark(cfg)
     assert weights.stat().st_mtime_ns == trained_at and metrics_file.stat().st_mtime_ns == evaluated_at
     assert again["sample"] == rows
+
+
+def _wait_for(path, process, timeout_s=300.0):
+    deadline = time.monotonic() + timeout_s
+    while not path.is_file():
+        assert process.poll() is None, "lerobot-train ended before its first checkpoint"
+        assert time.monotonic() < deadline, f"no {path} after {timeout_s} s"
+        time.sleep(0.05)
+
+
+def test_a_killed_training_is_resumed_not_published(sample_dataset_root, tmp_path):
+    data = DatasetSpec(name="sample", root=sample_dataset_root, repo_id="local/sample")
+    train_args = [
+        "--policy.type=autotraces",
+        "--policy.backbone=tiny",
+        "--policy.video_frames=2",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--batch_size=2",
+        "--steps=30",
+        "--num_workers=0",
+        "--save_freq=2",
+    ]
+    method = MethodSpec(name="autotraces-point", train_args=train_args)
+    run_dir = tmp_path / "runs" / method.name
+    command = [
+        str(Path(sys.executable).parent / "lerobot-train"),
+        *train_args,
+        f"--dataset.repo_id={data.repo_id}",
+        f"--dataset.root={data.root}",
+        f"--output_dir={run_dir}",
+    ]
+    env = dict(os.environ, HF_HUB_OFFLINE="1")
+    process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        _wait_for(run_dir / "checkpoints" / "000002" / "training_state" / "training_step.json", process)
+    finally:
+        process.send_signal(signal.SIGKILL)
+        process.wait()
+    killed_at = json.loads(
+        (run_dir / "checkpoints" / "last" / "training_state" / "training_step.json").read_text()
+    )
+    assert killed_at["step"] < 30
+
+    cfg = BenchmarkConfig(
+        train_dataset=data, test_datasets=[data], output_dir=str(tmp_path), max_samples=4, methods=[method]
+    )
+    results = run_benchmark(cfg)
+    state = json.loads(
+        (run_dir / "checkpoints" / "last" / "training_state" / "training_step.json").read_text()
+    )
+    assert state["step"] == 30
+    assert results["sample"][0]["horizons"]["10"]["n"] > 0
+
+    # An evaluation that lacks a horizon asked for is not finished: it is run again.
+    metrics_file = tmp_path / "eval" / "sample" / method.name / "metrics.json"
+    metrics = json.loads(metrics_file.read_text())
+    del metrics["horizons"]["10"]
+    metrics_file.write_text(json.dumps(metrics))
+    again = run_benchmark(cfg)
+    assert "10" in again["sample"][0]["horizons"]
+    assert "10" in json.loads(metrics_file.read_text())["horizons"]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import torch
 from transformers import (
     AutoConfig,
@@ -22,9 +24,24 @@ WHY_UNSUPPORTED = {
 
 def check_family(name: str, *, revision: str | None, local_files_only: bool, trust_remote_code: bool) -> None:
     """Read only config.json, so an unsupported backbone fails before any weight is downloaded."""
-    config = AutoConfig.from_pretrained(
-        name, revision=revision, local_files_only=local_files_only, trust_remote_code=trust_remote_code
-    )
+    try:
+        config = AutoConfig.from_pretrained(
+            name, revision=revision, local_files_only=local_files_only, trust_remote_code=trust_remote_code
+        )
+    except OSError as err:
+        offline = local_files_only or os.environ.get("HF_HUB_OFFLINE", "0").lower() in ("1", "true", "yes")
+        where = "the local Hub cache (offline)" if offline else "the Hub"
+        raise ValueError(
+            f"autotraces: unknown backbone {name!r}: it is not 'tiny', 'smollm2', a local directory with a "
+            f"config.json, nor a model in {where} ({err.__class__.__name__})."
+        ) from err
+    except ValueError as err:
+        if trust_remote_code or "trust_remote_code" not in str(err):
+            raise
+        raise PermissionError(
+            f"autotraces: backbone {name!r} ships its own modelling code, which AutoTraces does not run "
+            "unless you pass --policy.trust_remote_code=true (autotraces-eval: --trust_remote_code=true)."
+        ) from err
     if config.model_type not in SUPPORTED_FAMILIES:
         reason = WHY_UNSUPPORTED.get(config.model_type, "its video features are not wired into AutoTraces")
         raise ValueError(

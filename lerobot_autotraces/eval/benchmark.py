@@ -3,8 +3,9 @@ the same test split(s), and write one combined table and the plots per test set.
 
     autotraces-benchmark --config_path=configs/benchmark/NAME.yaml
 
-Finished trainings (a saved `last` checkpoint) and evaluations (a metrics.json) are skipped on rerun,
-so an interrupted suite resumes where it stopped. Cross-scene suites are test sets from other datasets.
+Finished trainings (a `last` checkpoint at the configured step) and complete evaluations are skipped on
+rerun; an interrupted training resumes from its last checkpoint, so a suite resumes where it stopped.
+Cross-scene suites are test sets from other datasets.
 """
 
 import json
@@ -18,7 +19,9 @@ from pathlib import Path
 
 import draccus
 import numpy as np
+from lerobot.configs.train import TRAIN_CONFIG_NAME
 from lerobot.datasets import LeRobotDataset
+from lerobot.utils.constants import TRAINING_STEP
 
 from ..dataset_contract import read_navigation_metadata
 from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
@@ -71,37 +74,96 @@ class BenchmarkConfig:
     batch_size: int = 8
     # Torch device for evaluation.
     device: str = "cpu"
+    # Let checkpoints' backbones run their own modelling code when evaluated (never read from a checkpoint).
+    trust_remote_code: bool = False
 
 
 def _checkpoint(run_dir: Path) -> Path:
     return run_dir / "checkpoints" / "last" / "pretrained_model"
 
 
-def train_method(method: MethodSpec, train: DatasetSpec, run_dir: Path) -> Path:
-    """Run stock lerobot-train for one method unless its last checkpoint already exists."""
-    checkpoint = _checkpoint(run_dir)
-    if (checkpoint / "config.json").is_file():
-        logger.info("%s: using the finished run in %s", method.name, run_dir)
-        return checkpoint
-    if run_dir.exists():
-        # An interrupted run: lerobot-train refuses an existing output dir, so start it afresh.
-        logger.info("%s: removing the unfinished run in %s", method.name, run_dir)
-        shutil.rmtree(run_dir)
-    command = [
-        str(Path(sys.executable).parent / "lerobot-train"),
-        *method.train_args,
-        f"--dataset.repo_id={train.repo_id}",
-        f"--dataset.root={train.root}",
-        f"--output_dir={run_dir}",
-    ]
+def _saved_step(run_dir: Path) -> int | None:
+    """The step of the run's last complete checkpoint (LeRobot's training_state), None when there is none."""
+    state = run_dir / "checkpoints" / "last" / "training_state" / TRAINING_STEP
+    if not (state.is_file() and (_checkpoint(run_dir) / "model.safetensors").is_file()):
+        return None
+    try:
+        return int(json.loads(state.read_text())["step"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _configured_steps(method: MethodSpec, run_dir: Path) -> int:
+    """`--steps=N` of the suite, else the steps the run's own train_config.json was started with."""
+    for arg in method.train_args:
+        if arg.startswith("--steps="):
+            return int(arg.split("=", 1)[1])
+    train_config = _checkpoint(run_dir) / TRAIN_CONFIG_NAME
+    return int(json.loads(train_config.read_text())["steps"])
+
+
+def _run_lerobot_train(method: MethodSpec, args: list[str], log: Path) -> None:
+    command = [str(Path(sys.executable).parent / "lerobot-train"), *args]
     logger.info("%s: %s", method.name, " ".join(command))
-    log = run_dir.parent / f"{run_dir.name}.log"
     log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "w") as out:
+    with open(log, "a") as out:
         result = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
-    if result.returncode != 0 or not (checkpoint / "config.json").is_file():
+    if result.returncode != 0:
         raise RuntimeError(f"Training {method.name} failed (exit {result.returncode}); see {log}.")
-    return checkpoint
+
+
+def train_method(method: MethodSpec, train: DatasetSpec, run_dir: Path) -> Path:
+    """Run stock lerobot-train for one method until its last checkpoint is at the configured step.
+
+    A finished run is reused; an interrupted one resumes from its last complete checkpoint (LeRobot's
+    `--resume`), or starts afresh when it saved none.
+    """
+    log = run_dir.parent / f"{run_dir.name}.log"
+    step = _saved_step(run_dir)
+    if step is not None:
+        target = _configured_steps(method, run_dir)
+        if step >= target:
+            logger.info("%s: using the finished run in %s (step %d)", method.name, run_dir, step)
+            return _checkpoint(run_dir)
+        logger.info("%s: resuming the run in %s at step %d of %d", method.name, run_dir, step, target)
+        train_config = _checkpoint(run_dir) / TRAIN_CONFIG_NAME
+        _run_lerobot_train(
+            method, [f"--config_path={train_config}", "--resume=true", f"--steps={target}"], log
+        )
+    else:
+        if run_dir.exists():
+            # Killed before its first checkpoint: lerobot-train refuses an existing output dir.
+            logger.info("%s: removing the run in %s, which saved no checkpoint", method.name, run_dir)
+            shutil.rmtree(run_dir)
+        log.unlink(missing_ok=True)
+        args = [
+            *method.train_args,
+            f"--dataset.repo_id={train.repo_id}",
+            f"--dataset.root={train.root}",
+            f"--output_dir={run_dir}",
+        ]
+        _run_lerobot_train(method, args, log)
+        target = _configured_steps(method, run_dir) if _saved_step(run_dir) is not None else None
+    step = _saved_step(run_dir)
+    if step is None or target is None or step < target:
+        raise RuntimeError(
+            f"Training {method.name} exited but its last checkpoint is at step {step}, not {target}; "
+            f"see {log}."
+        )
+    return _checkpoint(run_dir)
+
+
+def _finished_evaluation(out: Path, horizons: list[int]) -> dict | None:
+    """The metrics of a complete evaluation (every horizon asked, predictions saved), else None."""
+    try:
+        metrics = json.loads((out / "metrics.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not (out / "predictions.npz").is_file():
+        return None
+    if not isinstance(metrics, dict) or not {str(h) for h in horizons} <= set(metrics.get("horizons", {})):
+        return None
+    return metrics
 
 
 def evaluate_method(
@@ -112,11 +174,15 @@ def evaluate_method(
     results = []
     for test in tests:
         out = Path(cfg.output_dir) / "eval" / test.name / method.name
-        if (out / "metrics.json").is_file():
-            results.append(json.loads((out / "metrics.json").read_text()))
+        finished = _finished_evaluation(out, cfg.horizons)
+        if finished is not None:
+            results.append(finished)
             continue
+        if out.exists():
+            logger.info("%s: re-running the incomplete evaluation in %s", method.name, out)
+            shutil.rmtree(out)
         if predictor is None and checkpoint is not None:
-            predictor = PolicyPredictor(checkpoint, cfg.device)
+            predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code)
         eval_cfg = EvalConfig(
             policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
             baseline=method.baseline,

@@ -1,0 +1,209 @@
+"""A checkpoint from a stranger runs no code; non-finite values and broken files stop with their name."""
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+import torch
+from lerobot.configs.policies import PreTrainedConfig
+from lerobot.datasets import LeRobotDatasetMetadata
+from lerobot.policies.factory import make_policy
+
+from lerobot_autotraces.backbones import load_backbone
+from lerobot_autotraces.finite_inputs import NonFiniteInputError
+from lerobot_autotraces.modeling_autotraces import AutoTracesPolicy
+
+from .policy_helpers import build, raw_batch
+
+BIN = Path(sys.executable).parent
+HOSTILE_CONFIG_MODULE = """
+from pathlib import Path
+from transformers import PretrainedConfig
+
+Path({marker!r}).write_text("code from the checkpoint ran")
+
+
+class PwnedConfig(PretrainedConfig):
+    model_type = "pwned_vlm"
+"""
+
+
+@pytest.fixture(scope="module")
+def tiny_setup(sample_dataset_root):
+    return build(sample_dataset_root)
+
+
+def _hostile_backbone(root: Path, marker: Path) -> Path:
+    """A local backbone whose configuration module writes `marker` when it is imported."""
+    backbone = root / "pwned-backbone"
+    backbone.mkdir()
+    (backbone / "configuration_pwned.py").write_text(HOSTILE_CONFIG_MODULE.format(marker=str(marker)))
+    config = {"model_type": "pwned_vlm", "auto_map": {"AutoConfig": "configuration_pwned.PwnedConfig"}}
+    (backbone / "config.json").write_text(json.dumps(config))
+    return backbone
+
+
+def _checkpoint(tiny_setup, root: Path, **config_edits) -> Path:
+    policy, pre, post, _ = tiny_setup
+    checkpoint = root / "checkpoint"
+    policy.save_pretrained(checkpoint)
+    pre.save_pretrained(checkpoint)
+    post.save_pretrained(checkpoint)
+    config_file = checkpoint / "config.json"
+    config = json.loads(config_file.read_text())
+    config.update(config_edits)
+    config_file.write_text(json.dumps(config))
+    return checkpoint
+
+
+@pytest.fixture
+def hostile(tiny_setup, tmp_path):
+    """(checkpoint asking for remote code of a hostile backbone, the file that code would create)."""
+    marker = tmp_path / "PWNED"
+    backbone = _hostile_backbone(tmp_path, marker)
+    checkpoint = _checkpoint(tiny_setup, tmp_path, backbone=str(backbone), trust_remote_code=True)
+    return checkpoint, marker
+
+
+def test_saved_checkpoints_never_ask_for_remote_code(tiny_setup, tmp_path):
+    policy = tiny_setup[0]
+    policy.config.trust_remote_code = True
+    policy.save_pretrained(tmp_path)
+    assert json.loads((tmp_path / "config.json").read_text())["trust_remote_code"] is False
+
+
+def test_from_pretrained_refuses_a_checkpoint_asking_for_remote_code(hostile):
+    checkpoint, marker = hostile
+    with pytest.raises(PermissionError, match="pwned-backbone.*--policy.trust_remote_code=true"):
+        AutoTracesPolicy.from_pretrained(checkpoint)
+    assert not marker.exists()
+
+
+def test_make_policy_refuses_it_as_lerobot_scripts_load_it(hostile, sample_dataset_root):
+    checkpoint, marker = hostile
+    config = PreTrainedConfig.from_pretrained(checkpoint)  # what --policy.path parses
+    config.pretrained_path = checkpoint
+    with pytest.raises(PermissionError, match="trust_remote_code"):
+        make_policy(config, ds_meta=LeRobotDatasetMetadata("local/sample", root=sample_dataset_root))
+    assert not marker.exists()
+
+
+@pytest.mark.parametrize("command", ["autotraces-eval", "lerobot-eval"])
+def test_command_line_tools_refuse_it(hostile, sample_dataset_root, tmp_path, command):
+    checkpoint, marker = hostile
+    args = [f"--policy.path={checkpoint}", f"--output_dir={tmp_path / 'out'}"]
+    if command == "autotraces-eval":
+        args += [f"--dataset.root={sample_dataset_root}", "--max_samples=2"]
+    else:
+        args += ["--env.type=pusht", "--eval.n_episodes=1", "--eval.batch_size=1"]
+    env = dict(os.environ, HF_HUB_OFFLINE="1")
+    result = subprocess.run([str(BIN / command), *args], capture_output=True, text=True, env=env, timeout=600)
+    assert result.returncode != 0
+    assert not marker.exists(), result.stderr[-2000:]
+    if command == "autotraces-eval":
+        assert "asks to run the custom code" in result.stderr
+        assert not (tmp_path / "out" / "metrics.json").exists()
+
+
+def test_a_backbone_with_custom_code_needs_the_command_line_opt_in(tmp_path):
+    marker = tmp_path / "PWNED"
+    backbone = _hostile_backbone(tmp_path, marker)
+    with pytest.raises(PermissionError, match="ships its own modelling code"):
+        load_backbone(str(backbone))
+    assert not marker.exists()
+    # Opted in, the code does run (and the unsupported family is then refused): the flag reaches the loader.
+    with pytest.raises(ValueError, match="pwned_vlm"):
+        load_backbone(str(backbone), trust_remote_code=True)
+    assert marker.exists()
+
+
+def test_unknown_backbone_offline_is_named(monkeypatch):
+    monkeypatch.setenv("HF_HUB_OFFLINE", "1")
+    with pytest.raises(ValueError, match="unknown backbone 'no-such-org/no-such-model'.*offline"):
+        load_backbone("no-such-org/no-such-model")
+
+
+def test_truncated_weights_name_the_file(tiny_setup, tmp_path):
+    checkpoint = _checkpoint(tiny_setup, tmp_path)
+    weights = checkpoint / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:100])
+    with pytest.raises(ValueError, match=f"{weights}.*truncated"):
+        AutoTracesPolicy.from_pretrained(checkpoint)
+
+
+def test_nan_state_names_frame_episode_and_key(tiny_setup):
+    _, pre, _, dataset = tiny_setup
+    batch = raw_batch(dataset, [3, 30])
+    batch["observation.state"][1, -1, 4] = float("nan")
+    frame, episode = int(batch["index"][1]), int(batch["episode_index"][1])
+    with pytest.raises(
+        NonFiniteInputError, match=rf"'observation.state' of dataset frame {frame} \(episode {episode}\)"
+    ):
+        pre(batch)
+
+
+def test_nan_target_names_the_action_but_padding_is_ignored(tiny_setup):
+    _, pre, _, dataset = tiny_setup
+    batch = raw_batch(dataset, [3, 5])
+    batch["action"][0, 1, 0] = float("inf")
+    with pytest.raises(NonFiniteInputError, match="'action' of dataset frame 3"):
+        pre(dict(batch))
+    batch = raw_batch(dataset, [3, 5])
+    batch["action_is_pad"][0, 4:] = True
+    batch["action"][0, 5, 0] = float("nan")  # a padded step is never a target
+    pre(dict(batch))
+
+
+def test_non_finite_loss_stops_before_the_step_and_no_checkpoint_is_written(sample_dataset_root, tmp_path):
+    policy, pre, _, dataset = build(sample_dataset_root)
+    with torch.no_grad():
+        policy.point_head.mlp[0].weight[0, 0] = float("inf")
+    with pytest.raises(FloatingPointError, match="loss is non-finite"):
+        policy.forward(pre(raw_batch(dataset, [3, 5])))
+    with pytest.raises(FloatingPointError, match="hold NaN or inf"):
+        policy.save_pretrained(tmp_path / "broken")
+    assert not (tmp_path / "broken" / "model.safetensors").exists()
+
+
+def test_lerobot_train_stops_on_a_nan_state(sample_dataset_root, tmp_path):
+    root = tmp_path / "nan_data"
+    shutil.copytree(sample_dataset_root, root)
+    parquet = next((root / "data").rglob("*.parquet"))
+    table = pq.read_table(parquet)
+    column = table.schema.get_field_index("observation.state")
+    states = np.stack(table.column(column).to_pylist()).astype(np.float32)
+    states[:, 0] = np.nan
+    values = pa.array(list(states), type=table.schema.field(column).type)
+    pq.write_table(table.set_column(column, table.schema.field(column), values), parquet)
+    env = dict(os.environ, HF_HUB_OFFLINE="1")
+    result = subprocess.run(
+        [
+            str(BIN / "lerobot-train"),
+            "--policy.type=autotraces",
+            "--policy.backbone=tiny",
+            "--policy.video_frames=2",
+            "--policy.device=cpu",
+            "--policy.push_to_hub=false",
+            "--num_workers=0",
+            "--batch_size=2",
+            "--dataset.repo_id=local/nan",
+            f"--dataset.root={root}",
+            f"--output_dir={tmp_path / 'run'}",
+            "--steps=2",
+            "--save_freq=1",
+        ],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=600,
+    )
+    assert result.returncode != 0
+    assert "'observation.state' of dataset frame" in result.stderr
+    assert not list((tmp_path / "run").rglob("model.safetensors"))
