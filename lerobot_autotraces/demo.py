@@ -17,12 +17,9 @@ from pathlib import Path
 
 import draccus
 
-from conversion.convert import ConvertConfig, convert
-
-from .cot.annotate import AnnotateConfig, AnnotateDatasetConfig
-from .cot.annotate import run as annotate
-from .eval.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark, train_method
-from .world.export import WorldConfig, generate
+from .eval.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
+from .eval.claims import ClaimSpec
+from .eval.synthetic_data import SyntheticDataSpec
 
 logger = logging.getLogger(__name__)
 
@@ -72,6 +69,8 @@ SHORT_BUDGET_STAGE2 = [
     "--policy.optimizer_point_modules_lr_scale=3",
     "--policy.point_loss_weight=0.2",
 ]
+# The text baseline gets the same knob where it applies: its text head and new token rows.
+TEXT_STAGE2 = ["--policy.optimizer_text_head_lr_scale=10"]
 
 
 def _lerobot_args(steps: int, batch_size: int = 4) -> list[str]:
@@ -95,98 +94,23 @@ def _autotraces_args(scale: DemoScale, steps: int) -> list[str]:
     ]
 
 
-def make_world(cfg: DemoConfig, scale: DemoScale) -> tuple[Path, Path]:
-    raw = cfg.output_dir / "raw"
-    worlds = {
-        raw / "scenes": (TRAIN_FAMILIES, scale.train_episodes, cfg.seed),
-        raw / "held_out_scene": (HELD_OUT_FAMILY, scale.held_out_episodes, cfg.seed + 1000),
-    }
-    for folder, (families, episodes, seed) in worlds.items():
-        if not (folder / "world_manifest.json").is_file():
-            generate(
-                WorldConfig(
-                    output_dir=folder,
-                    format="scand",
-                    episodes=episodes,
-                    families=families,
-                    seed=seed,
-                    workers=cfg.workers,
-                    overwrite=True,
-                )
-            )
-    return raw / "scenes", raw / "held_out_scene"
-
-
-def make_datasets(cfg: DemoConfig, scenes: Path, held_out: Path) -> tuple[Path, Path]:
-    data = cfg.output_dir / "data"
-    if not (data / "scenes" / "conversion_report.json").is_file():
-        convert(
-            ConvertConfig(
-                source="scand",
-                raw_dir=scenes,
-                output_dir=data / "scenes",
-                test_fraction=0.25,
-                seed=cfg.seed,
-                workers=cfg.workers,
-                repo_id="demo/scenes",
-                overwrite=True,
-            )
-        )
-    if not (data / "held_out_scene" / "conversion_report.json").is_file():
-        names = sorted(p.stem for p in held_out.glob("*.bag"))
-        split_file = held_out / "traj_names.txt"
-        split_file.write_text("\n".join(names) + "\n")
-        convert(
-            ConvertConfig(
-                source="scand",
-                raw_dir=held_out,
-                output_dir=data / "held_out_scene",
-                split_file=split_file,
-                seed=cfg.seed,
-                workers=cfg.workers,
-                repo_id="demo/held_out",
-                overwrite=True,
-            )
-        )
-    return data / "scenes", data / "held_out_scene"
-
-
-def run(cfg: DemoConfig) -> Path:
-    """Run every stage (resuming finished ones) and write OUT/report.md."""
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
-    scale = QUICK if cfg.quick else FULL
-    cfg.output_dir.mkdir(parents=True, exist_ok=True)
-    timings: dict[str, float] = {}
-
-    def stage(name: str, fn, *args):
-        logger.info("== %s", name)
-        start = time.perf_counter()
-        result = fn(*args)
-        timings[name] = time.perf_counter() - start
-        return result
-
-    scenes, held_out = stage("world", make_world, cfg, scale)
-    data, held_out_data = stage("convert", make_datasets, cfg, scenes, held_out)
-    train = DatasetSpec(name="train", root=str(data / "train"), repo_id="demo/scenes_train")
-    marker = data / "train" / "meta" / "cot_annotations" / "report.json"
-    if not marker.is_file():
-        config = AnnotateConfig(dataset=AnnotateDatasetConfig(root=data / "train", repo_id=train.repo_id))
-        stage("annotate", annotate, config)
-    runs = cfg.output_dir / "runs"
+def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
+    """The demo as a benchmark suite: synthetic data, stage 1 -> stage 2, baselines, claims."""
     stage1 = MethodSpec(
         name="autotraces-stage1",
+        evaluate=False,
         train_args=[
             "--policy.type=autotraces",
             "--policy.stage=1",
             *_autotraces_args(scale, scale.stage1_steps),
         ],
     )
-    stage1_checkpoint = stage("stage 1", train_method, stage1, train, runs / stage1.name)
     methods = [
+        stage1,
         MethodSpec(
             name="autotraces-point",
             train_args=[
-                f"--policy.path={stage1_checkpoint}",
+                "--policy.path={checkpoint:autotraces-stage1}",
                 "--policy.stage=2",
                 f"--policy.optimizer_lr={scale.learning_rate}",
                 *SHORT_BUDGET_STAGE2,
@@ -200,6 +124,7 @@ def run(cfg: DemoConfig) -> Path:
                 "--policy.trajectory_mode=text",
                 # Enough for T = 10 written as text (about 14 tokens a waypoint), the longest evaluated.
                 "--policy.max_new_tokens=168",
+                *TEXT_STAGE2,
                 *_autotraces_args(scale, scale.text_steps),
             ],
         ),
@@ -215,59 +140,77 @@ def run(cfg: DemoConfig) -> Path:
         ),
         MethodSpec(name="constant_velocity", baseline="constant_velocity"),
     ]
-    suite = BenchmarkConfig(
+    others = ("llava-video-text", "act", "constant_velocity")
+    return BenchmarkConfig(
         name="demo",
-        train_dataset=train,
-        test_datasets=[
-            DatasetSpec(name="held_out_split", root=str(data / "test"), repo_id="demo/scenes_test"),
-            DatasetSpec(
-                name="held_out_scene", root=str(held_out_data / "test"), repo_id="demo/held_out_test"
-            ),
-        ],
+        synthetic=SyntheticDataSpec(
+            families=TRAIN_FAMILIES,
+            episodes=scale.train_episodes,
+            held_out_family=HELD_OUT_FAMILY,
+            held_out_episodes=scale.held_out_episodes,
+            seed=cfg.seed,
+            workers=cfg.workers,
+        ),
         methods=methods,
-        output_dir=str(cfg.output_dir / "benchmark"),
+        claims=[
+            ClaimSpec(better="autotraces-point", worse=other, source="paper Table 1") for other in others
+        ],
+        output_dir=str(cfg.output_dir),
         max_samples=scale.eval_samples,
         # One batch per horizon: a cached decoding step costs about the same for 1 or 24 samples on CPU.
         batch_size=scale.eval_samples,
     )
-    results = stage("train + evaluate", run_benchmark, suite)
-    report = write_report(cfg, scale, suite, results, timings)
+
+
+def run(cfg: DemoConfig) -> Path:
+    """Run every stage (resuming finished ones) and write OUT/report.md."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    scale = QUICK if cfg.quick else FULL
+    cfg.output_dir.mkdir(parents=True, exist_ok=True)
+    suite = demo_suite(cfg, scale)
+    start = time.perf_counter()
+    results = run_benchmark(suite)
+    seconds = time.perf_counter() - start
+    report = write_report(cfg, scale, suite, results, seconds)
     logger.info("Report: %s", report)
     return report
 
 
-def _l2(rows: list[dict], policy: str, horizon: str = "10") -> float | None:
-    for row in rows:
-        if row["policy"] == policy:
-            return row["horizons"].get(horizon, {}).get("L2")
-    return None
+def _interval(value: float | None, ci: list[float] | None) -> str:
+    if value is None:
+        return "-"
+    return f"{value:.3f}" if ci is None else f"{value:.3f} [{ci[0]:.3f}, {ci[1]:.3f}]"
 
 
-def findings(results: dict[str, list[dict]]) -> list[str]:
-    """Plain statements of where AutoTraces does and does not beat the baselines (T = 10)."""
+def findings(results: dict[str, list[dict]], claims: dict[str, list[dict]]) -> list[str]:
+    """What the claims' paired intervals say at each horizon, then IEAcc and tokens of the generators."""
     lines = []
+    for test, checked in claims.items():
+        for claim in checked:
+            for h, d in sorted(claim["horizons"].items(), key=lambda kv: int(kv[0])):
+                ci = d["difference_ci"]
+                interval = "" if ci is None else f" [{ci[0]:+.3f}, {ci[1]:+.3f}]"
+                lines.append(
+                    f"- {test}, T={h}: `{claim['better']}` beats `{claim['worse']}` on {claim['metric']}: "
+                    f"**{d['claim']}** (paired difference {d['difference']:+.3f} m{interval}, "
+                    f"n = {d['n']} samples from {d['n_recordings']} recordings)."
+                )
     for test, rows in results.items():
-        point = _l2(rows, "autotraces-point")
-        for other in ("constant_velocity", "llava-video-text", "act"):
-            theirs = _l2(rows, other)
-            if point is None or theirs is None:
-                continue
-            verdict = "beats" if point < theirs else "does NOT beat"
-            lines.append(
-                f"- {test}: AutoTraces `point` (L2@10 = {point:.3f} m) {verdict} {other} ({theirs:.3f} m)."
-            )
         for row in rows:
             if row["policy"] in ("autotraces-point", "llava-video-text"):
-                accuracy = ", ".join(f"T={h}: {v['IEAcc']:.0%}" for h, v in row["horizons"].items())
+                accuracy = ", ".join(
+                    f"T={h}: {_interval(v['IEAcc'], v.get('IEAcc_ci'))}" for h, v in row["horizons"].items()
+                )
                 tokens = ", ".join(f"T={h}: {v['TPR']:.1f}" for h, v in row["horizons"].items())
                 lines.append(f"- {test}: {row['policy']} IEAcc {accuracy}; tokens per response {tokens}.")
     return lines
 
 
 def write_report(
-    cfg: DemoConfig, scale: DemoScale, suite: BenchmarkConfig, results: dict, timings: dict
+    cfg: DemoConfig, scale: DemoScale, suite: BenchmarkConfig, results: dict, seconds: float
 ) -> Path:
-    bench = Path(suite.output_dir)
+    out = Path(suite.output_dir)
+    claims = json.loads((out / "benchmark.json").read_text())["claims"]
     lines = [
         "# AutoTraces demo report",
         "",
@@ -275,13 +218,14 @@ def write_report(
         f"steps, text baseline {scale.text_steps} steps (peak learning rate {scale.learning_rate:g}, "
         "batch 2), "
         f"ACT {scale.act_steps} steps (batch 8); "
-        f"{scale.train_episodes} training episodes of the {TRAIN_FAMILIES} scene families; evaluation on "
-        f"up to {scale.eval_samples} samples of a held-out split and of the held-out `{HELD_OUT_FAMILY}` "
-        "family.",
+        f"{scale.train_episodes} recordings of the {TRAIN_FAMILIES} scene families (split train / val / "
+        f"test by recording); evaluation on up to {scale.eval_samples} samples of the held-out split and "
+        f"of the held-out `{HELD_OUT_FAMILY}` family. Intervals are 95 % bootstrap intervals over "
+        "recordings; a method beats another only where the paired interval excludes zero.",
         "",
         "## What the numbers show",
         "",
-        *findings(results),
+        *findings(results, claims),
         "",
         "These are short CPU runs on a synthetic world: they show the pipeline end to end and how the "
         "methods compare at this budget, not the paper's results on SCAND.",
@@ -290,23 +234,22 @@ def write_report(
     if cfg.quick:
         lines += ["**Quick mode**: tiny random backbone and a few steps; the numbers are meaningless.", ""]
     for test in results:
-        table = (bench / test / "metrics.md").read_text().split("\n", 3)[-1]
+        table = (out / test / "metrics.md").read_text().split("\n", 3)[-1]
         lines += [
             f"## {test}",
             "",
             table,
             "",
-            f"![cases]({bench.name}/{test}/cases.png)",
+            f"![cases]({test}/cases.png)",
             "",
-            f"![L2 against horizon]({bench.name}/{test}/l2_vs_horizon.png)",
+            f"![L2 against horizon]({test}/l2_vs_horizon.png)",
             "",
         ]
-    lines += ["## Time per stage", "", "| stage | seconds |", "|---|---|"]
-    lines += [f"| {name} | {seconds:.0f} |" for name, seconds in timings.items()]
+    lines += [f"Wall-clock: {seconds:.0f} s for the stages this run did (finished ones are skipped)."]
     report = cfg.output_dir / "report.md"
     report.write_text("\n".join(lines) + "\n")
     (cfg.output_dir / "report.json").write_text(
-        json.dumps({"results": results, "timings_s": timings}, indent=2)
+        json.dumps({"results": results, "claims": claims, "seconds": seconds}, indent=2)
     )
     return report
 

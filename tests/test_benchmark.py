@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark
+from lerobot_autotraces.eval.claims import ClaimSpec
 
 TINY_TRAIN = [
     "--policy.device=cpu",
@@ -20,22 +21,26 @@ TINY_TRAIN = [
 
 def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_path):
     data = DatasetSpec(name="sample", root=sample_dataset_root, repo_id="local/sample")
+    tiny_autotraces = ["--policy.type=autotraces", "--policy.backbone=tiny", "--policy.video_frames=2"]
     cfg = BenchmarkConfig(
         name="quick",
         train_dataset=data,
+        validation_dataset=data,
         test_datasets=[data],
         output_dir=str(tmp_path),
         max_samples=6,
         batch_size=3,
         methods=[
+            # A training stage only: the next method starts from its checkpoint, it is not evaluated.
+            MethodSpec(
+                name="warm-up",
+                evaluate=False,
+                train_args=[*tiny_autotraces, *TINY_TRAIN[:-1], "--save_freq=1"],
+            ),
             MethodSpec(
                 name="autotraces-point",
-                train_args=[
-                    "--policy.type=autotraces",
-                    "--policy.backbone=tiny",
-                    "--policy.video_frames=2",
-                    *TINY_TRAIN,
-                ],
+                learning_curve=True,
+                train_args=["--policy.path={checkpoint:warm-up}", *TINY_TRAIN[:-1], "--save_freq=1"],
             ),
             MethodSpec(
                 name="act",
@@ -52,15 +57,29 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
             ),
             MethodSpec(name="constant_velocity", baseline="constant_velocity"),
         ],
+        claims=[ClaimSpec(better="autotraces-point", worse="constant_velocity", source="paper Table 1")],
     )
     results = run_benchmark(cfg)
     rows = results["sample"]
     assert [r["policy"] for r in rows] == ["autotraces-point", "act", "constant_velocity"]
+    train_config = tmp_path / "runs" / "autotraces-point" / "checkpoints" / "last" / "pretrained_model"
+    started_from = json.loads((train_config / "train_config.json").read_text())["policy"]["pretrained_path"]
+    assert "warm-up" in started_from
     table = (tmp_path / "sample" / "metrics.md").read_text()
     assert all(f"| {name} |" in table for name in ("autotraces-point", "act", "constant_velocity"))
     assert (tmp_path / "sample" / "cases.png").stat().st_size > 10_000
     assert (tmp_path / "sample" / "l2_vs_horizon.png").is_file()
-    assert json.loads((tmp_path / "benchmark.json").read_text())["sample"][1]["policy"] == "act"
+    summary = json.loads((tmp_path / "benchmark.json").read_text())
+    assert summary["results"]["sample"][1]["policy"] == "act"
+    claim = summary["claims"]["sample"][0]
+    assert claim["horizons"]["5"]["claim"] in ("holds", "does not hold", "within noise")
+    assert (
+        "| autotraces-point beats constant_velocity (L2) | paper Table 1 | 5 |"
+        in (tmp_path / "sample" / "claims.md").read_text()
+    )
+    curve = summary["learning_curves"]["autotraces-point"]
+    assert [point["step"] for point in curve] == [1, 2] and all(p["L2"] is not None for p in curve)
+    assert (tmp_path / "learning_curve.png").stat().st_size > 5_000
 
     weights = tmp_path / "runs" / "act" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
     trained_at = weights.stat().st_mtime_ns

@@ -24,3 +24,33 @@ def test_train_config_parses(path):
     assert cfg.policy.type == "autotraces"
     assert cfg.policy.stage in (1, 2)
     assert cfg.policy.learning_rate == LEARNING_RATES[path.name]
+
+
+SUITES = sorted((Path(__file__).parents[1] / "configs" / "benchmark").glob("*.yaml"))
+
+
+@pytest.mark.parametrize("path", SUITES, ids=[p.name for p in SUITES])
+def test_benchmark_suite_parses_and_refers_only_to_its_own_methods(path):
+    from lerobot_autotraces.eval.benchmark import BenchmarkConfig
+    from lerobot_autotraces.eval.training_runs import CHECKPOINT_REF
+
+    cfg = draccus.parse(BenchmarkConfig, config_path=path, args=[])
+    names = [m.name for m in cfg.methods]
+    assert len(set(names)) == len(names)
+    evaluated = {m.name for m in cfg.methods if m.evaluate}
+    for claim in cfg.claims:
+        assert {claim.better, claim.worse} <= evaluated, claim
+    for k, method in enumerate(cfg.methods):
+        for arg in method.train_args:
+            for ref in CHECKPOINT_REF.findall(arg):
+                assert ref in names[:k], f"{method.name} starts from {ref}, which is not trained before it"
+
+
+def test_the_7b_recipes_train_in_4_bits_as_the_paper():
+    for name in ("stage1_llava_next_video_7b.json", "stage2_llava_next_video_7b.json"):
+        cfg = draccus.parse(
+            TrainPipelineConfig,
+            config_path=Path(__file__).parents[1] / "configs" / "train" / name,
+            args=["--dataset.repo_id=local/x"],
+        )
+        assert cfg.policy.load_in_4bit and cfg.policy.dtype == "bfloat16"

@@ -13,9 +13,16 @@ def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     for method in ("autotraces-point", "llava-video-text", "act", "constant_velocity"):
         assert f"| {method} |" in text
     for test in ("held_out_split", "held_out_scene"):
-        assert (tmp_path / "benchmark" / test / "cases.png").stat().st_size > 10_000
-    results = json.loads((tmp_path / "report.json").read_text())["results"]
+        assert (tmp_path / test / "cases.png").stat().st_size > 10_000
+        assert "| autotraces-point beats act (L2) |" in (tmp_path / test / "claims.md").read_text()
+    assert (tmp_path / "data" / "scenes" / "val" / "meta" / "info.json").is_file()
+    # Every claim is a paired verdict, never a bare comparison of means.
+    assert "beats `constant_velocity` on L2: **" in text and "recordings)" in text
+    saved = json.loads((tmp_path / "report.json").read_text())
+    results = saved["results"]
+    assert [r["policy"] for r in results["held_out_scene"]][0] == "autotraces-point"
     assert results["held_out_scene"][0]["horizons"]["10"]["n"] > 0
+    assert "L2_ci" in results["held_out_split"][0]["horizons"]["5"]
     # A rerun resumes: every stage is found finished and the same numbers come back.
     again = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1))
     assert json.loads((again.parent / "report.json").read_text())["results"] == results

@@ -1,33 +1,34 @@
 """`autotraces-benchmark`: train (stock lerobot-train) or load every method of a suite, evaluate all on
-the same test split(s), and write one combined table and the plots per test set.
+the same test split(s), check the paper's orderings with paired intervals, and write one combined table
+and the plots per test set.
 
     autotraces-benchmark --config_path=configs/benchmark/NAME.yaml
 
+A suite may build its own data from the synthetic world (`synthetic:`), chain trainings
+(`{checkpoint:NAME}` in train_args names an earlier method's last checkpoint), keep a method as a
+training stage only (`evaluate: false`) and draw validation learning curves (`learning_curve: true`).
 Finished trainings (a `last` checkpoint at the configured step) and complete evaluations are skipped on
 rerun; an interrupted training resumes from its last checkpoint, so a suite resumes where it stopped.
-Cross-scene suites are test sets from other datasets.
 """
 
 import json
 import logging
-import os
 import shutil
-import subprocess
-import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import draccus
 import numpy as np
-from lerobot.configs.train import TRAIN_CONFIG_NAME
 from lerobot.datasets import LeRobotDataset
-from lerobot.utils.constants import TRAINING_STEP
 
 from ..dataset_contract import read_navigation_metadata
+from .claims import ClaimSpec, check_claim, claims_table
 from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
-from .plots import plot_cases, plot_l2_against_horizon
+from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
 from .report import write_tables
+from .synthetic_data import SyntheticDataSpec, prepare_synthetic_data
+from .training_runs import resolve_checkpoint_refs, saved_checkpoints, train_method
 
 logger = logging.getLogger(__name__)
 
@@ -51,25 +52,42 @@ class MethodSpec:
     # An existing checkpoint (directory or hub id): nothing to train.
     checkpoint: str | None = None
     # Arguments for stock lerobot-train (e.g. --policy.type=act ...); dataset and output are added.
+    # `{checkpoint:NAME}` stands for the last checkpoint of the suite's earlier method NAME.
     train_args: list[str] = field(default_factory=list)
+    # False: a training stage other methods start from (e.g. stage 1), not evaluated itself.
+    evaluate: bool = True
+    # Evaluate every checkpoint the run saves on the validation set (--save_freq sets the points).
+    learning_curve: bool = False
+    # Horizons this method is evaluated at (None = the suite's); claims compare the common ones.
+    horizons: list[int] | None = None
 
 
 @dataclass
 class BenchmarkConfig:
     # Suite name.
     name: str = "benchmark"
+    # Build the data from the synthetic world (train, val, a held-out split and a held-out scene family).
+    synthetic: SyntheticDataSpec | None = None
     # Dataset every trained method learns from.
     train_dataset: DatasetSpec | None = None
+    # Validation set of the learning curves (settings are chosen on it, never on a test set).
+    validation_dataset: DatasetSpec | None = None
     # Test sets every method is evaluated on (cross-scene suites list other datasets here).
     test_datasets: list[DatasetSpec] = field(default_factory=list)
     # Methods of the suite.
     methods: list[MethodSpec] = field(default_factory=list)
+    # Orderings to check on every test set (paired difference with a bootstrap over recordings).
+    claims: list[ClaimSpec] = field(default_factory=list)
     # Where runs, evaluations and the combined report go.
     output_dir: str = "outputs/benchmark"
     # Horizons T.
     horizons: list[int] = field(default_factory=lambda: [5, 8, 10])
     # Evaluate at most this many samples per test set (None = all).
     max_samples: int | None = None
+    # Horizon of the learning curves.
+    learning_curve_horizon: int = 10
+    # Validation samples per learning-curve point (None = all).
+    learning_curve_samples: int | None = None
     # Evaluation batch size.
     batch_size: int = 8
     # Torch device for evaluation.
@@ -78,79 +96,16 @@ class BenchmarkConfig:
     trust_remote_code: bool = False
 
 
-def _checkpoint(run_dir: Path) -> Path:
-    return run_dir / "checkpoints" / "last" / "pretrained_model"
-
-
-def _saved_step(run_dir: Path) -> int | None:
-    """The step of the run's last complete checkpoint (LeRobot's training_state), None when there is none."""
-    state = run_dir / "checkpoints" / "last" / "training_state" / TRAINING_STEP
-    if not (state.is_file() and (_checkpoint(run_dir) / "model.safetensors").is_file()):
-        return None
-    try:
-        return int(json.loads(state.read_text())["step"])
-    except (OSError, ValueError, KeyError, TypeError):
-        return None
-
-
-def _configured_steps(method: MethodSpec, run_dir: Path) -> int:
-    """`--steps=N` of the suite, else the steps the run's own train_config.json was started with."""
-    for arg in method.train_args:
-        if arg.startswith("--steps="):
-            return int(arg.split("=", 1)[1])
-    train_config = _checkpoint(run_dir) / TRAIN_CONFIG_NAME
-    return int(json.loads(train_config.read_text())["steps"])
-
-
-def _run_lerobot_train(method: MethodSpec, args: list[str], log: Path) -> None:
-    command = [str(Path(sys.executable).parent / "lerobot-train"), *args]
-    logger.info("%s: %s", method.name, " ".join(command))
-    log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "a") as out:
-        result = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
-    if result.returncode != 0:
-        raise RuntimeError(f"Training {method.name} failed (exit {result.returncode}); see {log}.")
-
-
-def train_method(method: MethodSpec, train: DatasetSpec, run_dir: Path) -> Path:
-    """Run stock lerobot-train for one method until its last checkpoint is at the configured step.
-
-    A finished run is reused; an interrupted one resumes from its last complete checkpoint (LeRobot's
-    `--resume`), or starts afresh when it saved none.
-    """
-    log = run_dir.parent / f"{run_dir.name}.log"
-    step = _saved_step(run_dir)
-    if step is not None:
-        target = _configured_steps(method, run_dir)
-        if step >= target:
-            logger.info("%s: using the finished run in %s (step %d)", method.name, run_dir, step)
-            return _checkpoint(run_dir)
-        logger.info("%s: resuming the run in %s at step %d of %d", method.name, run_dir, step, target)
-        train_config = _checkpoint(run_dir) / TRAIN_CONFIG_NAME
-        _run_lerobot_train(
-            method, [f"--config_path={train_config}", "--resume=true", f"--steps={target}"], log
-        )
-    else:
-        if run_dir.exists():
-            # Killed before its first checkpoint: lerobot-train refuses an existing output dir.
-            logger.info("%s: removing the run in %s, which saved no checkpoint", method.name, run_dir)
-            shutil.rmtree(run_dir)
-        log.unlink(missing_ok=True)
-        args = [
-            *method.train_args,
-            f"--dataset.repo_id={train.repo_id}",
-            f"--dataset.root={train.root}",
-            f"--output_dir={run_dir}",
+def use_synthetic_data(cfg: BenchmarkConfig) -> None:
+    """Build the suite's synthetic data and point its train, validation and test sets at it."""
+    data = prepare_synthetic_data(cfg.synthetic, Path(cfg.output_dir), repo_prefix=cfg.name)
+    cfg.train_dataset = cfg.train_dataset or DatasetSpec("train", str(data.train), f"{cfg.name}/train")
+    cfg.validation_dataset = cfg.validation_dataset or DatasetSpec("val", str(data.val), f"{cfg.name}/val")
+    if not cfg.test_datasets:
+        cfg.test_datasets = [
+            DatasetSpec("held_out_split", str(data.test), f"{cfg.name}/test"),
+            DatasetSpec("held_out_scene", str(data.held_out_scene), f"{cfg.name}/held_out_test"),
         ]
-        _run_lerobot_train(method, args, log)
-        target = _configured_steps(method, run_dir) if _saved_step(run_dir) is not None else None
-    step = _saved_step(run_dir)
-    if step is None or target is None or step < target:
-        raise RuntimeError(
-            f"Training {method.name} exited but its last checkpoint is at step {step}, not {target}; "
-            f"see {log}."
-        )
-    return _checkpoint(run_dir)
 
 
 def _finished_evaluation(out: Path, horizons: list[int]) -> dict | None:
@@ -166,42 +121,92 @@ def _finished_evaluation(out: Path, horizons: list[int]) -> dict | None:
     return metrics
 
 
+def _evaluate_once(
+    name: str,
+    predictor: Predictor | None,
+    checkpoint: Path | None,
+    baseline: str | None,
+    dataset: DatasetSpec,
+    out: Path,
+    horizons: list[int],
+    max_samples: int | None,
+    cfg: BenchmarkConfig,
+) -> dict:
+    """The metrics of one method on one dataset: reused when complete, else (re)computed."""
+    finished = _finished_evaluation(out, horizons)
+    if finished is not None:
+        return finished
+    if out.exists():
+        logger.info("%s: re-running the incomplete evaluation in %s", name, out)
+        shutil.rmtree(out)
+    eval_cfg = EvalConfig(
+        policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
+        baseline=baseline,
+        dataset=DatasetRef(root=dataset.root, repo_id=dataset.repo_id),
+        output_dir=str(out),
+        horizons=list(horizons),
+        max_samples=max_samples,
+        batch_size=cfg.batch_size,
+        device=cfg.device,
+        name=name,
+        trust_remote_code=cfg.trust_remote_code,
+    )
+    return evaluate(eval_cfg, predictor)
+
+
 def evaluate_method(
     method: MethodSpec, checkpoint: Path | None, tests: list[DatasetSpec], cfg: BenchmarkConfig
 ) -> list[dict]:
-    """Evaluate one method on each test set whose metrics.json is missing, loading its model once."""
+    """Evaluate one method on each test set whose evaluation is not complete, loading its model once."""
     predictor: Predictor | None = None
+    horizons = list(method.horizons or cfg.horizons)
     results = []
     for test in tests:
         out = Path(cfg.output_dir) / "eval" / test.name / method.name
-        finished = _finished_evaluation(out, cfg.horizons)
-        if finished is not None:
-            results.append(finished)
-            continue
-        if out.exists():
-            logger.info("%s: re-running the incomplete evaluation in %s", method.name, out)
-            shutil.rmtree(out)
-        if predictor is None and checkpoint is not None:
+        if predictor is None and checkpoint is not None and _finished_evaluation(out, horizons) is None:
             predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code)
-        eval_cfg = EvalConfig(
-            policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
-            baseline=method.baseline,
-            dataset=DatasetRef(root=test.root, repo_id=test.repo_id),
-            output_dir=str(out),
-            horizons=list(cfg.horizons),
-            max_samples=cfg.max_samples,
-            batch_size=cfg.batch_size,
-            device=cfg.device,
-            name=method.name,
+        results.append(
+            _evaluate_once(
+                method.name,
+                predictor,
+                checkpoint,
+                method.baseline,
+                test,
+                out,
+                horizons,
+                cfg.max_samples,
+                cfg,
+            )
         )
-        results.append(evaluate(eval_cfg, predictor))
     return results
 
 
-def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
-    """Train or load, evaluate, and write OUT/<test>/report.md + plots; returns metrics per test set."""
-    if not cfg.methods or not cfg.test_datasets:
-        raise ValueError("A benchmark needs at least one method and one test dataset.")
+def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> list[dict]:
+    """Validation L2 at `learning_curve_horizon` of every checkpoint the run saved."""
+    if cfg.validation_dataset is None:
+        raise ValueError(
+            f"{method.name} asks for a learning curve but the suite names no validation_dataset."
+        )
+    points = []
+    for step, checkpoint in saved_checkpoints(run_dir):
+        out = Path(cfg.output_dir) / "learning_curves" / method.name / f"{step:06d}"
+        metrics = _evaluate_once(
+            f"{method.name}@{step}",
+            None,
+            checkpoint,
+            None,
+            cfg.validation_dataset,
+            out,
+            [cfg.learning_curve_horizon],
+            cfg.learning_curve_samples,
+            cfg,
+        )
+        row = metrics["horizons"][str(cfg.learning_curve_horizon)]
+        points.append({"step": step, "L2": row["L2"], "L2_ci": row.get("L2_ci"), "IEAcc": row["IEAcc"]})
+    return points
+
+
+def _train_all(cfg: BenchmarkConfig) -> dict[str, Path | None]:
     checkpoints: dict[str, Path | None] = {}
     for method in cfg.methods:
         if method.baseline or method.checkpoint:
@@ -210,38 +215,75 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         if cfg.train_dataset is None:
             raise ValueError(f"Method {method.name} needs training but the suite names no train_dataset.")
         checkpoints[method.name] = train_method(
-            method, cfg.train_dataset, Path(cfg.output_dir) / "runs" / method.name
+            method.name,
+            resolve_checkpoint_refs(method.train_args, checkpoints),
+            cfg.train_dataset.repo_id,
+            cfg.train_dataset.root,
+            Path(cfg.output_dir) / "runs" / method.name,
         )
-    per_method = [evaluate_method(m, checkpoints[m.name], cfg.test_datasets, cfg) for m in cfg.methods]
+    return checkpoints
+
+
+def _write_test_report(test: DatasetSpec, rows: list[dict], methods: list[MethodSpec], cfg: BenchmarkConfig):
+    """OUT/<test>/: metrics tables, claims, L2-against-horizon and the cases figure."""
+    out = Path(cfg.output_dir) / test.name
+    out.mkdir(parents=True, exist_ok=True)
+    write_tables(rows, out)
+    eval_dir = Path(cfg.output_dir) / "eval" / test.name
+    checked = [check_claim(claim, eval_dir) for claim in cfg.claims]
+    if checked:
+        text = (
+            f"# Claims on {test.name}\n\nEach claim is a paired difference (first minus second method) on "
+            "the same samples with a 95 % bootstrap interval over recordings: it holds only where the "
+            "interval excludes zero.\n\n" + claims_table(checked) + "\n"
+        )
+        (out / "claims.md").write_text(text)
+    plot_l2_against_horizon(rows, out / "l2_vs_horizon.png")
+    predictions = {m.name: dict(np.load(eval_dir / m.name / "predictions.npz")) for m in methods}
+    reference = next(iter(predictions.values()))
+    for name, arrays in predictions.items():
+        if not np.array_equal(arrays["index"], reference["index"]):
+            raise RuntimeError(
+                f"{name} was evaluated on other samples of {test.name}; delete its eval folder."
+            )
+    camera = (read_navigation_metadata(test.root) or {}).get("camera")
+    dataset = LeRobotDataset(test.repo_id, root=test.root) if camera else None
+    plot_cases(predictions, reference, list(cfg.horizons), out / "cases.png", camera=camera, dataset=dataset)
+    return checked
+
+
+def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
+    """Train or load, evaluate, check claims, write OUT/<test>/ reports and OUT/benchmark.json.
+
+    Returns the metrics of every evaluated method per test set.
+    """
+    if cfg.synthetic is not None:
+        use_synthetic_data(cfg)
+    evaluated = [m for m in cfg.methods if m.evaluate]
+    if not evaluated or not cfg.test_datasets:
+        raise ValueError("A benchmark needs at least one evaluated method and one test dataset.")
+    checkpoints = _train_all(cfg)
+    curves = {
+        m.name: learning_curve(m, Path(cfg.output_dir) / "runs" / m.name, cfg)
+        for m in cfg.methods
+        if m.learning_curve
+    }
+    if curves:
+        plot_learning_curves(curves, cfg.learning_curve_horizon, Path(cfg.output_dir) / "learning_curve.png")
+    per_method = [evaluate_method(m, checkpoints[m.name], cfg.test_datasets, cfg) for m in evaluated]
     results: dict[str, list[dict]] = {}
+    claims: dict[str, list[dict]] = {}
     for t, test in enumerate(cfg.test_datasets):
         results[test.name] = [rows[t] for rows in per_method]
-        out = Path(cfg.output_dir) / test.name
-        out.mkdir(parents=True, exist_ok=True)
-        write_tables(results[test.name], out)
-        plot_l2_against_horizon(results[test.name], out / "l2_vs_horizon.png")
-        predictions = {
-            m.name: dict(np.load(Path(cfg.output_dir) / "eval" / test.name / m.name / "predictions.npz"))
-            for m in cfg.methods
-        }
-        reference = next(iter(predictions.values()))
-        for name, arrays in predictions.items():
-            if not np.array_equal(arrays["index"], reference["index"]):
-                raise RuntimeError(
-                    f"{name} was evaluated on other samples of {test.name}; delete its eval folder."
-                )
-        camera = (read_navigation_metadata(test.root) or {}).get("camera")
-        dataset = LeRobotDataset(test.repo_id, root=test.root) if camera else None
-        plot_cases(
-            predictions, reference, list(cfg.horizons), out / "cases.png", camera=camera, dataset=dataset
-        )
-    (Path(cfg.output_dir) / "benchmark.json").write_text(json.dumps(results, indent=2))
+        claims[test.name] = _write_test_report(test, results[test.name], evaluated, cfg)
+    summary = {"results": results, "claims": claims, "learning_curves": curves}
+    (Path(cfg.output_dir) / "benchmark.json").write_text(json.dumps(summary, indent=2))
     return results
 
 
 @draccus.wrap()
 def main(cfg: BenchmarkConfig) -> None:
-    logging.basicConfig(level=logging.INFO)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     results = run_benchmark(cfg)
     for test, rows in results.items():
         logger.info(

@@ -59,6 +59,8 @@ def plot_cases(
         ax.plot(history[:, 1], history[:, 0], "o-", color="tab:red", ms=3, label="history")
         ax.plot(truth[:, 1], truth[:, 0], "o-", color="tab:blue", ms=3, label="ground truth")
         for k, (name, arrays) in enumerate(methods.items()):
+            if f"pred_{horizon}" not in arrays:  # a method evaluated at fewer horizons
+                continue
             pred = np.vstack([[0.0, 0.0], arrays[f"pred_{horizon}"][i, :horizon]])
             ax.plot(
                 pred[:, 1],
@@ -95,6 +97,7 @@ def _draw_on_frame(ax, dataset, index, camera, reference, methods, i, horizon) -
         *[
             (arrays[f"pred_{horizon}"][i, :horizon], METHOD_COLOURS[k % len(METHOD_COLOURS)])
             for k, arrays in enumerate(methods.values())
+            if f"pred_{horizon}" in arrays
         ],
     ]:
         pixels = project(points, camera)
@@ -119,6 +122,29 @@ def plot_l2_against_horizon(results: list[dict], path: Path) -> None:
             )
     ax.set_xlabel("horizon T (steps)")
     ax.set_ylabel("L2 (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def plot_learning_curves(curves: dict[str, list[dict]], horizon: int, path: Path) -> None:
+    """Validation L2 (m) at horizon T against training step, one line per method, 95 % intervals as bars."""
+    fig, ax = plt.subplots(figsize=(5.5, 3.8))
+    for k, (name, points) in enumerate(curves.items()):
+        points = [p for p in points if p["L2"] is not None]
+        if not points:
+            continue
+        steps = [p["step"] for p in points]
+        l2 = np.array([p["L2"] for p in points])
+        ci = np.array([p["L2_ci"] or [p["L2"], p["L2"]] for p in points])
+        colour = METHOD_COLOURS[k % len(METHOD_COLOURS)]
+        ax.errorbar(
+            steps, l2, yerr=[l2 - ci[:, 0], ci[:, 1] - l2], fmt="o-", color=colour, capsize=3, label=name
+        )
+    ax.set_xlabel("training step")
+    ax.set_ylabel(f"validation L2 at T={horizon} (m)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()

@@ -1,0 +1,77 @@
+# The paper's comparisons on the synthetic world, on a CPU, in one resumable command:
+#   HF_HUB_OFFLINE=1 autotraces-benchmark --config_path=configs/benchmark/synthetic_cpu.yaml
+# world (SCAND-style bags) -> autotraces-convert (train / val / test by recording) -> geometric rationales
+# -> stage 1 -> every method through stock lerobot-train -> evaluation on the held-out split and the
+# held-out `office` family (>= 200 samples each) -> claims with paired intervals, learning curves on val.
+# Budgets (steps x batch) are stated per method; the recipe is the demo's, chosen on validation
+# (configs/benchmark/demo_validation.yaml). Horizons 5, 8, 10 are trained; 15 and 20 never are.
+name: synthetic_cpu
+output_dir: outputs/benchmark/synthetic_cpu
+synthetic: {families: "corridor,plaza,street", episodes: 40, held_out_family: office, held_out_episodes: 12,
+            test_fraction: 0.2, val_fraction: 0.15, seed: 0, workers: 2}
+horizons: [5, 8, 10, 15, 20]
+max_samples: 200
+learning_curve_horizon: 10
+learning_curve_samples: 48
+batch_size: 25
+device: cpu
+methods:
+  - name: autotraces-stage1            # 40 steps x batch 2
+    evaluate: false
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.optimizer_lr=0.001, --steps=40, --save_freq=40, --batch_size=2, --num_workers=0,
+                 --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: autotraces-point             # stage 1 + 150 steps x batch 2
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=150, --save_freq=50, --batch_size=2, --num_workers=0,
+                 --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: autotraces-point-without-cot # 150 steps x batch 2, no stage 1 (Fig. 4)
+    train_args: [--policy.type=autotraces, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
+                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
+                 --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
+                 --policy.push_to_hub=false]
+  - name: autotraces-point-coordinates-only  # the paper's PointEncoder (no countdown), stage 1 + 150 x 2
+    train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.point_time_encoding=false, --policy.optimizer_text_head_lr_scale=10,
+                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
+                 --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
+                 --policy.push_to_hub=false]
+  - name: autotraces-fixed             # one pass, fixed length (Fig. 5), stage 1 + 150 x 2
+    train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.trajectory_mode=fixed,
+                 --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
+                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
+                 --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
+                 --policy.push_to_hub=false]
+  - name: llava-video-text             # 60 steps x batch 2 (a text step costs ~2.5 point steps)
+    learning_curve: true
+    horizons: [5, 10]                  # ~17 ms per token and trajectory: T = 20 would cost ~40 min alone
+    train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
+                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --steps=60, --save_freq=20, --batch_size=2,
+                 --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: act                          # 400 steps x batch 8
+    train_args: [--policy.type=act, --policy.pretrained_backbone_weights=null, --policy.chunk_size=20,
+                 --policy.n_action_steps=20, --steps=400, --save_freq=400, --batch_size=8, --num_workers=0,
+                 --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: diffusion                    # 400 steps x batch 8
+    train_args: [--policy.type=diffusion, --policy.horizon=24, --policy.n_action_steps=20, --policy.n_obs_steps=2,
+                 "--policy.crop_shape=[112,144]", --policy.pretrained_backbone_weights=null,
+                 --policy.use_group_norm=true, --steps=400, --save_freq=400, --batch_size=8, --num_workers=0,
+                 --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: constant_velocity
+    baseline: constant_velocity
+  - name: goal_line
+    baseline: goal_line
+claims:
+  - {better: autotraces-point, worse: llava-video-text, metric: L2, source: paper Table 1}
+  - {better: autotraces-point, worse: llava-video-text, metric: IEAcc, source: paper Table 1}
+  - {better: autotraces-point, worse: autotraces-point-without-cot, metric: L2, source: paper Fig. 4}
+  - {better: autotraces-point, worse: autotraces-fixed, metric: L2, source: paper Fig. 5}
+  - {better: autotraces-point, worse: autotraces-point-coordinates-only, metric: IEAcc, source: countdown}
+  - {better: autotraces-point, worse: act, metric: L2, source: paper Table 1}
+  - {better: autotraces-point, worse: diffusion, metric: L2, source: paper Table 1}
+  - {better: autotraces-point, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: autotraces-point, worse: goal_line, metric: L2, source: baseline}

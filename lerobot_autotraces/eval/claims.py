@@ -1,0 +1,67 @@
+"""The paper's orderings checked on a suite's test sets: holds, does not hold, or within noise.
+
+Each claim "A beats B on a metric" is a paired comparison of the two methods' per-sample errors on the
+same samples, with a bootstrap over recordings; it holds only where the interval excludes zero.
+"""
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from .metrics import compare_predictions
+
+VERDICTS = ("holds", "does not hold", "within noise")
+
+
+@dataclass
+class ClaimSpec:
+    # The method the claim says is better.
+    better: str
+    # The method it is said to beat.
+    worse: str
+    # Metric compared: L2, L1, FDE (lower is better) or IEAcc (higher is better).
+    metric: str = "L2"
+    # Where the claim comes from (shown in the table), e.g. "paper Table 1".
+    source: str = ""
+
+
+def check_claim(claim: ClaimSpec, eval_dir: Path) -> dict[str, Any]:
+    """Per horizon: the paired difference better - worse, its interval and the verdict."""
+    differences = compare_predictions(
+        eval_dir / claim.better, eval_dir / claim.worse, names=(claim.better, claim.worse)
+    )
+    horizons = {}
+    for h, metrics in differences.items():
+        d = metrics.get(claim.metric)
+        if d is None:
+            continue
+        reverse_beats = d["difference_ci"] is not None and (
+            d["difference_ci"][0] > 0 if d["lower_is_better"] else d["difference_ci"][1] < 0
+        )
+        verdict = "holds" if d["beats"] else "does not hold" if reverse_beats else "within noise"
+        horizons[h] = {**d, "claim": verdict}
+    return {
+        "better": claim.better,
+        "worse": claim.worse,
+        "metric": claim.metric,
+        "source": claim.source,
+        "horizons": horizons,
+    }
+
+
+def claims_table(checked: list[dict[str, Any]]) -> str:
+    """Markdown: one row per claim and horizon."""
+    rows = [
+        "| claim | source | T | difference | 95 % interval | recordings | verdict |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for c in checked:
+        for h, d in sorted(c["horizons"].items(), key=lambda kv: int(kv[0])):
+            ci = d["difference_ci"]
+            interval = "-" if ci is None else f"[{ci[0]:+.3f}, {ci[1]:+.3f}]"
+            difference = "-" if d["difference"] is None else f"{d['difference']:+.3f}"
+            rows.append(
+                f"| {c['better']} beats {c['worse']} ({c['metric']}) | {c['source'] or '-'} | {h} | "
+                f"{difference} | {interval} | {d['n_recordings']} | {d['claim']} |"
+            )
+    return "\n".join(rows)

@@ -1,0 +1,120 @@
+"""Stock lerobot-train runs of a suite: started, resumed when interrupted, done only at their last step."""
+
+import json
+import logging
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+from lerobot.configs.train import TRAIN_CONFIG_NAME
+from lerobot.utils.constants import TRAINING_STEP
+
+logger = logging.getLogger(__name__)
+
+CHECKPOINT_REF = re.compile(r"\{checkpoint:([^}]+)\}")
+
+
+def resolve_checkpoint_refs(args: list[str], checkpoints: dict[str, Path | None]) -> list[str]:
+    """Replace `{checkpoint:NAME}` with the last checkpoint of the suite's earlier method NAME."""
+
+    def replace(match: re.Match) -> str:
+        name = match.group(1)
+        if checkpoints.get(name) is None:
+            raise ValueError(
+                f"{match.group(0)} names no earlier trained method of the suite (trained so far: "
+                f"{sorted(k for k, v in checkpoints.items() if v is not None)})."
+            )
+        return str(checkpoints[name])
+
+    return [CHECKPOINT_REF.sub(replace, arg) for arg in args]
+
+
+def saved_checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
+    """(step, pretrained_model) of every complete checkpoint a run saved, by step."""
+    found = []
+    for folder in (run_dir / "checkpoints").glob("[0-9]*"):
+        model = folder / "pretrained_model"
+        if (
+            folder.name.isdigit()
+            and (model / "model.safetensors").is_file()
+            and (model / "config.json").is_file()
+        ):
+            found.append((int(folder.name), model))
+    return sorted(found)
+
+
+def last_checkpoint(run_dir: Path) -> Path:
+    return run_dir / "checkpoints" / "last" / "pretrained_model"
+
+
+def _saved_step(run_dir: Path) -> int | None:
+    """The step of the run's last complete checkpoint (LeRobot's training_state), None when there is none."""
+    state = run_dir / "checkpoints" / "last" / "training_state" / TRAINING_STEP
+    if not (state.is_file() and (last_checkpoint(run_dir) / "model.safetensors").is_file()):
+        return None
+    try:
+        return int(json.loads(state.read_text())["step"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def _configured_steps(train_args: list[str], run_dir: Path) -> int:
+    """`--steps=N` of the suite, else the steps the run's own train_config.json was started with."""
+    for arg in train_args:
+        if arg.startswith("--steps="):
+            return int(arg.split("=", 1)[1])
+    train_config = last_checkpoint(run_dir) / TRAIN_CONFIG_NAME
+    return int(json.loads(train_config.read_text())["steps"])
+
+
+def _run_lerobot_train(name: str, args: list[str], log: Path) -> None:
+    command = [str(Path(sys.executable).parent / "lerobot-train"), *args]
+    logger.info("%s: %s", name, " ".join(command))
+    log.parent.mkdir(parents=True, exist_ok=True)
+    with open(log, "a") as out:
+        result = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
+    if result.returncode != 0:
+        raise RuntimeError(f"Training {name} failed (exit {result.returncode}); see {log}.")
+
+
+def train_method(
+    name: str, train_args: list[str], dataset_repo_id: str, dataset_root: str, run_dir: Path
+) -> Path:
+    """Run stock lerobot-train for one method until its last checkpoint is at the configured step.
+
+    A finished run is reused; an interrupted one resumes from its last complete checkpoint (LeRobot's
+    `--resume`), or starts afresh when it saved none.
+    """
+    log = run_dir.parent / f"{run_dir.name}.log"
+    step = _saved_step(run_dir)
+    if step is not None:
+        target = _configured_steps(train_args, run_dir)
+        if step >= target:
+            logger.info("%s: using the finished run in %s (step %d)", name, run_dir, step)
+            return last_checkpoint(run_dir)
+        logger.info("%s: resuming the run in %s at step %d of %d", name, run_dir, step, target)
+        train_config = last_checkpoint(run_dir) / TRAIN_CONFIG_NAME
+        _run_lerobot_train(name, [f"--config_path={train_config}", "--resume=true", f"--steps={target}"], log)
+    else:
+        if run_dir.exists():
+            # Killed before its first checkpoint: lerobot-train refuses an existing output dir.
+            logger.info("%s: removing the run in %s, which saved no checkpoint", name, run_dir)
+            shutil.rmtree(run_dir)
+        log.unlink(missing_ok=True)
+        args = [
+            *train_args,
+            f"--dataset.repo_id={dataset_repo_id}",
+            f"--dataset.root={dataset_root}",
+            f"--output_dir={run_dir}",
+        ]
+        _run_lerobot_train(name, args, log)
+        target = _configured_steps(train_args, run_dir) if _saved_step(run_dir) is not None else None
+    step = _saved_step(run_dir)
+    if step is None or target is None or step < target:
+        raise RuntimeError(
+            f"Training {name} exited but its last checkpoint is at step {step}, not {target}; see {log}."
+        )
+    return last_checkpoint(run_dir)
