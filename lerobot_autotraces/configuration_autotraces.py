@@ -190,7 +190,7 @@ class AutoTracesConfig(PreTrainedConfig):
         return cameras[0]
 
     def validate_features(self) -> None:
-        """Check the dataset contract (DESIGN.md) and name the first key that breaks it."""
+        """Check the dataset contract (README: the task and the dataset contract); name what breaks it."""
         if self.video_key not in self.input_features:
             raise ValueError(
                 f"AutoTraces needs the camera feature '{self.video_key}' (dataset contract); the dataset "

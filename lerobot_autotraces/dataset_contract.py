@@ -1,4 +1,4 @@
-"""The dataset contract (DESIGN.md): the features and metadata that converters write and policies check."""
+"""The dataset contract (README: the task and the dataset contract): what converters write, policies check."""
 
 import json
 import logging
@@ -115,4 +115,16 @@ def apply_dataset_metadata(config: AutoTracesConfig, dataset_meta: Any | None) -
         raise ValueError(
             f"The dataset's {NAVIGATION_METADATA} says waypoint_spacing_s={spacing}, but its fps is "
             f"{config.dataset_fps}: the contract stores one waypoint per frame."
+        )
+    goal_steps = navigation.get("goal_horizon_steps")
+    if goal_steps is None and navigation.get("goal_horizon_s") is not None:
+        goal_steps = round(float(navigation["goal_horizon_s"]) * config.dataset_fps)
+    longest = max(config.train_horizon_range[1], config.inference_horizon)
+    if goal_steps is not None and int(goal_steps) <= longest:
+        logger.warning(
+            "The dataset's goal lies %d steps ahead, not further than the horizon T=%d the policy is "
+            "trained or asked for: the goal can be the last target itself (a given answer, not a "
+            "destination). Convert with a longer --goal_horizon_s.",
+            int(goal_steps),
+            longest,
         )

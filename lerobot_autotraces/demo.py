@@ -56,9 +56,10 @@ class DemoScale:
     learning_rate: float
 
 
-# Sized for 20 minutes on 2 cores (measured 15 min 43 s). The `text` baseline's steps are longer (history
-# and answers written as digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2.
-FULL = DemoScale("smollm2", 10, 3, 16, 100, 40, 100, 4, 16, 1e-3)
+# Sized for 20 minutes on 2 cores. The `text` baseline's steps are longer (history and answers written as
+# digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2. The world, its splits and the
+# budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen.
+FULL = DemoScale("smollm2", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3)
 QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3)
 
 # Stage 2 on a short budget: the parts that start untrained (new token rows, text head, point modules)
@@ -148,6 +149,8 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
             episodes=scale.train_episodes,
             held_out_family=HELD_OUT_FAMILY,
             held_out_episodes=scale.held_out_episodes,
+            test_fraction=0.25,
+            val_fraction=0.15,
             seed=cfg.seed,
             workers=cfg.workers,
         ),

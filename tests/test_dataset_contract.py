@@ -49,3 +49,16 @@ def test_peft_cli_points_to_the_policy_options(sample_dataset_root):
     policy, *_ = build(sample_dataset_root)
     with pytest.raises(ValueError, match="--policy.lora_r"):
         policy.wrap_with_peft(peft_cli_overrides={"r": 8})
+
+
+def test_a_goal_no_further_than_the_horizon_is_warned_about(sample_dataset_root, tmp_path, caplog):
+    root = tmp_path / "near_goal"
+    shutil.copytree(sample_dataset_root, root)
+    meta = json.loads((root / NAVIGATION_METADATA).read_text())
+    assert meta["goal_horizon_steps"] > 8  # the default goal (30 s) is a destination
+    (root / NAVIGATION_METADATA).write_text(
+        json.dumps({**meta, "goal_horizon_steps": 5, "goal_horizon_s": 5})
+    )
+    with caplog.at_level(logging.WARNING):
+        build(str(root))
+    assert "goal lies 5 steps ahead" in caplog.text and "T=5" in caplog.text
