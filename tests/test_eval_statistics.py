@@ -19,8 +19,8 @@ from conversion.merge import EPISODE_SOURCES as CONVERTER_EPISODE_SOURCES
 from conversion.raw_writers import write_gnm_folder
 from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
 from lerobot_autotraces.eval import evaluate as evaluate_module
+from lerobot_autotraces.eval.dataset_checks import EPISODE_SOURCES
 from lerobot_autotraces.eval.evaluate import (
-    EPISODE_SOURCES,
     DatasetRef,
     EvalConfig,
     PolicyRef,
