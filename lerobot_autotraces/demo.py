@@ -62,16 +62,17 @@ class DemoScale:
 FULL = DemoScale("smollm2", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3)
 QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3)
 
-# Stage 2 on a short budget: the parts that start untrained (new token rows, text head, point modules)
-# learn faster, and the L1 term is scaled down so that its gradients in the shared LoRA weights do not
-# drown the cross-entropy that closes each answer after exactly T points.
+# Stage 2 on a short budget, chosen on the validation split (configs/benchmark/demo_validation.yaml): the
+# parts that start untrained (new token rows, text head, point modules) learn faster and the L1 term is
+# scaled down; without this the model wrote 10 points whatever T was asked (IEAcc 0 at T = 5 and 8), with
+# L2 within noise. Raw metres, normalised coordinates and increments were within noise of each other. The
+# text baseline was offered the same text-head boost and is worse with it (L2 +0.57 m at T = 5, interval
+# excluding zero), so it trains without it.
 SHORT_BUDGET_STAGE2 = [
     "--policy.optimizer_text_head_lr_scale=10",
     "--policy.optimizer_point_modules_lr_scale=3",
     "--policy.point_loss_weight=0.2",
 ]
-# The text baseline gets the same knob where it applies: its text head and new token rows.
-TEXT_STAGE2 = ["--policy.optimizer_text_head_lr_scale=10"]
 
 
 def _lerobot_args(steps: int, batch_size: int = 4) -> list[str]:
@@ -125,7 +126,6 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
                 "--policy.trajectory_mode=text",
                 # Enough for T = 10 written as text (about 14 tokens a waypoint), the longest evaluated.
                 "--policy.max_new_tokens=168",
-                *TEXT_STAGE2,
                 *_autotraces_args(scale, scale.text_steps),
             ],
         ),
