@@ -52,8 +52,33 @@ methods:
                  --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.001,
                  --steps=40, --save_freq=40, --batch_size=2,
                  --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The peak learning rate, for both methods, around the 1e-3 above.
+  - name: point-metres-boost-lr3e-4
+    train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.optimizer_lr=0.0003,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=100, --batch_size=2, --num_workers=0,
+                 --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-metres-boost-lr3e-3
+    train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.optimizer_lr=0.003,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=100, --batch_size=2, --num_workers=0,
+                 --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: text-plain-lr3e-4
+    train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
+                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.0003,
+                 --steps=40, --save_freq=40, --batch_size=2,
+                 --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: text-plain-lr3e-3
+    train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
+                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.003,
+                 --steps=40, --save_freq=40, --batch_size=2,
+                 --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
 claims:
   - {better: point-normalized-boost, worse: point-metres-boost}
   - {better: point-increments-boost, worse: point-metres-boost}
   - {better: point-metres-boost, worse: point-metres-plain}
   - {better: text-boost, worse: text-plain}
+  - {better: point-metres-boost, worse: point-metres-boost-lr3e-4}
+  - {better: point-metres-boost, worse: point-metres-boost-lr3e-3}
+  - {better: text-plain, worse: text-plain-lr3e-4}
+  - {better: text-plain, worse: text-plain-lr3e-3}
