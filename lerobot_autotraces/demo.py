@@ -68,6 +68,10 @@ QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3)
 # L2 within noise. Raw metres, normalised coordinates and increments were within noise of each other. The
 # text baseline was offered the same text-head boost and is worse with it (L2 +0.57 m at T = 5, interval
 # excluding zero), so it trains without it.
+# The text baseline's peak rate, chosen on validation among 3e-4, 1e-3 and 3e-3 (lowest L2 at every T,
+# interval excluding zero at T = 10 against 1e-3); for `point`, 1e-3 was within noise of 3e-4 and better
+# than 3e-3 on average.
+TEXT_LEARNING_RATE = 3e-4
 SHORT_BUDGET_STAGE2 = [
     "--policy.optimizer_text_head_lr_scale=10",
     "--policy.optimizer_point_modules_lr_scale=3",
@@ -87,10 +91,10 @@ def _lerobot_args(steps: int, batch_size: int = 4) -> list[str]:
     ]
 
 
-def _autotraces_args(scale: DemoScale, steps: int) -> list[str]:
+def _autotraces_args(scale: DemoScale, steps: int, learning_rate: float | None = None) -> list[str]:
     return [
         *_lerobot_args(steps, batch_size=2),
-        f"--policy.optimizer_lr={scale.learning_rate}",
+        f"--policy.optimizer_lr={learning_rate or scale.learning_rate}",
         f"--policy.backbone={scale.backbone}",
         f"--policy.video_frames={scale.video_frames}",
     ]
@@ -126,7 +130,7 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
                 "--policy.trajectory_mode=text",
                 # Enough for T = 10 written as text (about 14 tokens a waypoint), the longest evaluated.
                 "--policy.max_new_tokens=168",
-                *_autotraces_args(scale, scale.text_steps),
+                *_autotraces_args(scale, scale.text_steps, TEXT_LEARNING_RATE),
             ],
         ),
         MethodSpec(
@@ -218,8 +222,8 @@ def write_report(
         "# AutoTraces demo report",
         "",
         f"Backbone `{scale.backbone}`; stage 1 {scale.stage1_steps} steps, stage 2 {scale.stage2_steps} "
-        f"steps, text baseline {scale.text_steps} steps (peak learning rate {scale.learning_rate:g}, "
-        "batch 2), "
+        f"steps (peak learning rate {scale.learning_rate:g}), text baseline {scale.text_steps} steps "
+        f"(peak learning rate {TEXT_LEARNING_RATE:g}; batch 2 for both), "
         f"ACT {scale.act_steps} steps (batch 8); "
         f"{scale.train_episodes} recordings of the {TRAIN_FAMILIES} scene families (split train / val / "
         f"test by recording); evaluation on up to {scale.eval_samples} samples of the held-out split and "

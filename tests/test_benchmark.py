@@ -6,6 +6,8 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
+
 from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark
 from lerobot_autotraces.eval.claims import ClaimSpec
 
@@ -150,3 +152,13 @@ def test_a_killed_training_is_resumed_not_published(sample_dataset_root, tmp_pat
     again = run_benchmark(cfg)
     assert "10" in again["sample"][0]["horizons"]
     assert "10" in json.loads(metrics_file.read_text())["horizons"]
+
+
+def test_a_finished_run_is_not_reused_for_other_arguments(tmp_path):
+    from lerobot_autotraces.eval.training_runs import _check_same_arguments
+
+    run_dir = tmp_path / "runs" / "point"
+    _check_same_arguments("point", ["--steps=2", "--policy.optimizer_lr=0.001"], run_dir)
+    _check_same_arguments("point", ["--steps=2", "--policy.optimizer_lr=0.001"], run_dir)  # same: reused
+    with pytest.raises(RuntimeError, match="trained with other arguments"):
+        _check_same_arguments("point", ["--steps=2", "--policy.optimizer_lr=0.0003"], run_dir)

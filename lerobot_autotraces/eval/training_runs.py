@@ -80,16 +80,34 @@ def _run_lerobot_train(name: str, args: list[str], log: Path) -> None:
         raise RuntimeError(f"Training {name} failed (exit {result.returncode}); see {log}.")
 
 
+def _check_same_arguments(name: str, args: list[str], run_dir: Path) -> None:
+    """A run is reused only for the arguments it was started with: a changed recipe must not pass as done."""
+    record = run_dir.parent / f"{run_dir.name}.args.json"
+    if not record.is_file():
+        record.parent.mkdir(parents=True, exist_ok=True)
+        record.write_text(json.dumps(args, indent=1))
+        return
+    started_with = json.loads(record.read_text())
+    if started_with != args:
+        raise RuntimeError(
+            f"{name}: {run_dir} was trained with other arguments ({record}); delete the run (and its "
+            "evaluations) or give the method another name."
+        )
+
+
 def train_method(
     name: str, train_args: list[str], dataset_repo_id: str, dataset_root: str, run_dir: Path
 ) -> Path:
     """Run stock lerobot-train for one method until its last checkpoint is at the configured step.
 
-    A finished run is reused; an interrupted one resumes from its last complete checkpoint (LeRobot's
-    `--resume`), or starts afresh when it saved none.
+    A finished run with the same arguments is reused; an interrupted one resumes from its last complete
+    checkpoint (LeRobot's `--resume`), or starts afresh when it saved none.
     """
     log = run_dir.parent / f"{run_dir.name}.log"
     step = _saved_step(run_dir)
+    if step is None:
+        (run_dir.parent / f"{run_dir.name}.args.json").unlink(missing_ok=True)
+    _check_same_arguments(name, [*train_args, dataset_repo_id, str(dataset_root)], run_dir)
     if step is not None:
         target = _configured_steps(train_args, run_dir)
         if step >= target:
