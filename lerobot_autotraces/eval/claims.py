@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from .metrics import compare_predictions
+from .report import difference_cells
 
 VERDICTS = ("holds", "does not hold", "within noise")
 
@@ -35,10 +36,7 @@ def check_claim(claim: ClaimSpec, eval_dir: Path) -> dict[str, Any]:
         d = metrics.get(claim.metric)
         if d is None:
             continue
-        reverse_beats = d["difference_ci"] is not None and (
-            d["difference_ci"][0] > 0 if d["lower_is_better"] else d["difference_ci"][1] < 0
-        )
-        verdict = "holds" if d["beats"] else "does not hold" if reverse_beats else "within noise"
+        verdict = "holds" if d["beats"] else "does not hold" if d["loses"] else "within noise"
         horizons[h] = {**d, "claim": verdict}
     return {
         "better": claim.better,
@@ -57,9 +55,7 @@ def claims_table(checked: list[dict[str, Any]]) -> str:
     ]
     for c in checked:
         for h, d in sorted(c["horizons"].items(), key=lambda kv: int(kv[0])):
-            ci = d["difference_ci"]
-            interval = "-" if ci is None else f"[{ci[0]:+.3f}, {ci[1]:+.3f}]"
-            difference = "-" if d["difference"] is None else f"{d['difference']:+.3f}"
+            difference, interval = difference_cells(d)
             rows.append(
                 f"| {c['better']} beats {c['worse']} ({c['metric']}) | {c['source'] or '-'} | {h} | "
                 f"{difference} | {interval} | {d['n_recordings']} | {d['claim']} |"

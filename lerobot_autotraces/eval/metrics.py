@@ -139,6 +139,7 @@ class PairedDifference:
             "n_recordings": self.n_clusters,
             "lower_is_better": self.lower_is_better,
             "beats": self.beats,
+            "loses": self.loses,
             "verdict": self.verdict(a, b),
         }
 

@@ -76,6 +76,14 @@ def statistics_note(results: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def difference_cells(d: dict) -> tuple[str, str]:
+    """(difference, interval) cells of a paired difference (`PairedDifference.to_dict()`)."""
+    ci = d["difference_ci"]
+    interval = "-" if ci is None else f"[{ci[0]:+.3f}, {ci[1]:+.3f}]"
+    difference = "-" if d["difference"] is None else f"{d['difference']:+.3f}"
+    return difference, interval
+
+
 def comparison_table(result: dict) -> str:
     """Markdown: the paired differences of `result` against the method in its `comparison`."""
     comparison = result["comparison"]
@@ -84,9 +92,7 @@ def comparison_table(result: dict) -> str:
     rows = [head, "|---|---|---|---|---|---|---|"]
     for h, metrics in sorted(comparison["horizons"].items(), key=lambda kv: int(kv[0])):
         for metric, d in metrics.items():
-            ci = d["difference_ci"]
-            interval = "-" if ci is None else f"[{ci[0]:+.3f}, {ci[1]:+.3f}]"
-            difference = "-" if d["difference"] is None else f"{d['difference']:+.3f}"
+            difference, interval = difference_cells(d)
             rows.append(
                 f"| {h} | {metric} | {difference} | {interval} | {d['n']} | {d['n_recordings']} | "
                 f"{d['verdict']} |"
