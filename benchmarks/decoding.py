@@ -25,7 +25,7 @@ from lerobot.utils.collate import lerobot_collate_fn
 
 from lerobot_autotraces import AutoTracesConfig
 from lerobot_autotraces.geometry import compose_actions
-from lerobot_autotraces.processor_autotraces import AutoTracesPromptStep
+from lerobot_autotraces.processor_autotraces import QUESTION_PREFIX, AutoTracesPromptStep
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
 HORIZONS = (5, 10, 15, 20)
@@ -74,7 +74,7 @@ def build(root: str, **overrides):
 
 def decode(policy, inputs, answers) -> float:
     """Seconds for one batched, KV-cached decoding of exactly the answers' tokens."""
-    model_inputs = policy._model_inputs(inputs)
+    model_inputs = policy._model_inputs(inputs, QUESTION_PREFIX)
     start = time.perf_counter()
     policy.decode_tokens(model_inputs, max(len(a) for a in answers), logits=forced_logits(policy, answers))
     return time.perf_counter() - start
@@ -82,7 +82,7 @@ def decode(policy, inputs, answers) -> float:
 
 def step_times(policy, inputs, steps: int) -> tuple[list[float], list[float]]:
     """Per-step seconds with the KV cache, and recomputing the whole prefix each step without it."""
-    model_inputs = policy._model_inputs(inputs)
+    model_inputs = policy._model_inputs(inputs, QUESTION_PREFIX)
     embeds = policy.input_embeddings(model_inputs)
     mask = model_inputs["attention_mask"]
     position = (mask.cumsum(-1) - 1).clamp(min=0)

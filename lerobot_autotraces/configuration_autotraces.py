@@ -45,6 +45,8 @@ class AutoTracesConfig(PreTrainedConfig):
     train_horizon_range: tuple[int, int] = (5, 10)
     # Horizon asked for by `select_action` / `predict_action_chunk` when the caller names none.
     inference_horizon: int = 10
+    # Predicted motions `select_action` executes before it re-plans (1 = re-plan at every step).
+    n_action_steps: int = 1
     # Video frames fed to the VLM, ending at the current frame.
     video_frames: int = 9
     # Dataset frames between two video frames.
@@ -150,6 +152,11 @@ class AutoTracesConfig(PreTrainedConfig):
             )
         if not 1 <= self.inference_horizon <= self.max_horizon:
             raise ValueError(f"inference_horizon must be in [1, {self.max_horizon}].")
+        if not 1 <= self.n_action_steps <= self.inference_horizon:
+            raise ValueError(
+                f"n_action_steps must be in [1, inference_horizon={self.inference_horizon}], "
+                f"got {self.n_action_steps}."
+            )
         if self.point_coordinates not in POINT_COORDINATES:
             raise ValueError(
                 f"point_coordinates must be one of {POINT_COORDINATES}, got {self.point_coordinates!r}."

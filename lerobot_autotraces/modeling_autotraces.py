@@ -15,11 +15,18 @@ from .backbones import load_backbone
 from .checkpoint_files import load_weights, refuse_checkpoint_remote_code
 from .configuration_autotraces import STATE_KEY, AutoTracesConfig
 from .dataset_contract import apply_dataset_metadata
+from .frame_buffer import FrameBuffer
 from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold_last, point_answer_executed
 from .geometry import waypoints_to_actions
 from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
-from .processor_autotraces import INDEX_KEY, RATIONALE_PREFIX, TRAJECTORY_PREFIX, VIDEO_KEY
+from .processor_autotraces import (
+    INDEX_KEY,
+    QUESTION_PREFIX,
+    RATIONALE_PREFIX,
+    RATIONALE_QUESTION_PREFIX,
+    TRAJECTORY_PREFIX,
+)
 from .prompt import IGNORE_INDEX
 from .rationale import set_training_dataset_root
 from .text_trajectory import parse_trajectory
@@ -92,6 +99,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         # Input embedding of the `fixed` mode's placeholders (one learned query, UrbanGPT-style).
         self.point_query = nn.Parameter(torch.zeros(hidden))
         self.point_query.requires_grad_(config.trajectory_mode == "fixed")
+        self._frames = FrameBuffer(config.video_frames, config.video_frame_stride)
         if config.gradient_checkpointing:
             backbone.model.gradient_checkpointing_enable(
                 gradient_checkpointing_kwargs={"use_reentrant": False}
@@ -130,16 +138,37 @@ class AutoTracesPolicy(PreTrainedPolicy):
 
     # ----- inputs -------------------------------------------------------------------------------
 
-    @staticmethod
-    def _model_inputs(batch: dict, prefix: str = TRAJECTORY_PREFIX) -> dict[str, Tensor]:
+    def _model_inputs(self, batch: dict, prefix: str = TRAJECTORY_PREFIX) -> dict[str, Tensor]:
         inputs = {k[len(prefix) :]: v for k, v in batch.items() if k.startswith(prefix)}
         if "input_ids" not in inputs:
+            if prefix == TRAJECTORY_PREFIX and QUESTION_PREFIX + "input_ids" in batch:
+                raise KeyError("Training needs the batch's `action` chunk: this one carries none.")
             raise KeyError(
                 f"The batch has no '{prefix}*' prompt: run it through the policy's preprocessor "
                 "(make_pre_post_processors / policy_preprocessor.json) first."
             )
-        inputs["pixel_values_videos"] = batch[VIDEO_KEY]
+        inputs["pixel_values_videos"] = self._pixel_values(batch[self.config.video_key])
         return inputs
+
+    def _pixel_values(self, video: Tensor) -> Tensor:
+        """(B, F, C, H, W) frames in [0, 1] -> the backbone's `pixel_values_videos`."""
+        frames = self.config.video_frames
+        if video.dim() != 5 or video.shape[1] != frames:
+            raise ValueError(
+                f"'{self.config.video_key}' has shape {tuple(video.shape)}, not (B, {frames}, C, H, W)"
+                ": train on the dataset's delta frames, or send live frames (B, C, H, W) through "
+                "select_action / predict_action_chunk, which keep the past ones."
+            )
+        clips = list(video.clamp(0, 1).mul(255).round().to(torch.uint8).cpu())
+        processor = self.backbone.processor.video_processor
+        return processor(videos=clips, return_tensors="pt")["pixel_values_videos"]
+
+    def _with_clip(self, batch: dict) -> dict:
+        """A live batch's current frame joins the frame buffer and is replaced by the clip ending at it."""
+        video = batch[self.config.video_key]
+        if video.dim() != 4:
+            return batch
+        return {**batch, self.config.video_key: self._frames.push(video)}
 
     def _rationale_inputs(self, batch: dict) -> dict[str, Tensor]:
         """Stage-1 inputs; a sample without rationale is an error unless skip_missing_rationale."""
@@ -315,8 +344,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
 
     @torch.no_grad()
     def predict_trajectory(self, batch: dict) -> TrajectoryPrediction:
-        """Waypoints for each sample at the horizon its prompt asks for, with execution flags."""
-        inputs = self._model_inputs(batch)
+        """Greedy waypoints at the question's horizon (never the batch's own answer), with execution flags."""
+        inputs = self._model_inputs(batch, QUESTION_PREFIX)
         horizons = inputs["horizon"].cpu()
         if self.config.trajectory_mode == "fixed":
             return self._predict_fixed(inputs, horizons)
@@ -355,27 +384,37 @@ class AutoTracesPolicy(PreTrainedPolicy):
     @torch.no_grad()
     def generate_rationale(self, batch: dict) -> list[str]:
         """Stage-1 text: a rationale from the video, history and goal of each sample."""
-        inputs = self._model_inputs(batch, RATIONALE_PREFIX)
+        inputs = self._model_inputs(self._with_clip(batch), RATIONALE_QUESTION_PREFIX)
         result = self.decode_tokens(inputs, self.config.max_rationale_tokens, allow_points=False)
         return [self.tokenizer.decode(t, skip_special_tokens=True).strip() for t in result.tokens]
 
     @torch.no_grad()
     def predict_action_chunk(self, batch: dict, **kwargs) -> Tensor:
-        """(B, T, 3) per-step motions (dx, dy, dyaw) of the dataset's `action`, composing to the waypoints."""
-        prediction = self.predict_trajectory(batch)
+        """(B, T, 3) per-step motions (dx, dy, dyaw) of the dataset's `action`, composing to the waypoints.
+
+        The video is a dataset sample's clip (B, F, C, H, W), or a live frame (B, C, H, W) that joins
+        the frames kept since `reset()`.
+        """
+        prediction = self.predict_trajectory(self._with_clip(batch))
         self.last_prediction = prediction
         return waypoints_to_actions(prediction.waypoints).to(self.device)
 
     @torch.no_grad()
     def select_action(self, batch: dict, **kwargs) -> Tensor:
-        """Serve the predicted trajectory one motion at a time; re-plan when it is used up."""
+        """One motion per call, as LeRobot's loops ask; re-plan after `n_action_steps` of each chunk.
+
+        Every call's frame is kept (the video of a later re-plan needs it), re-planning or not.
+        """
+        batch = self._with_clip(batch)
         if not self._action_queue:
             chunk = self.predict_action_chunk(batch)
-            self._action_queue.extend(chunk.transpose(0, 1))
+            self._action_queue.extend(chunk[:, : self.config.n_action_steps].transpose(0, 1))
         return self._action_queue.popleft()
 
     def reset(self) -> None:
+        """Start a new episode: no queued motions, no kept frames."""
         self._action_queue: deque[Tensor] = deque()
+        self._frames.clear()
         self.last_prediction: TrajectoryPrediction | None = None
 
     # ----- checkpoints --------------------------------------------------------------------------

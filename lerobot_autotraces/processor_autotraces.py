@@ -29,11 +29,13 @@ from .tokenization import add_trajectory_tokens
 
 logger = logging.getLogger(__name__)
 
-# Model inputs the prompt step adds to the batch: one encoding for trajectories, one for rationales
-# (stage 1), so that a checkpoint's saved step serves both stages.
+# Model inputs the prompt step adds to the batch. Questions (the prompt alone, where generation starts)
+# are always encoded, so inference never sees an answer whatever keys the batch carries; the teacher-forced
+# examples of stage 2 (trajectory) and stage 1 (rationale) only when the batch holds their answers.
+QUESTION_PREFIX = "autotraces.question."
+RATIONALE_QUESTION_PREFIX = "autotraces.rationale_question."
 TRAJECTORY_PREFIX = "autotraces.trajectory."
 RATIONALE_PREFIX = "autotraces.rationale."
-VIDEO_KEY = "autotraces.pixel_values_videos"
 INDEX_KEY = "autotraces.index"
 RATIONALE_KEY = "autotraces_rationale"
 # Per-sample horizon a caller asks for at inference, passed as batch["info"]["horizon"]
@@ -99,12 +101,13 @@ class AutoTracesRationaleStep(ProcessorStep):
 @dataclass
 @ProcessorStepRegistry.register(name="autotraces_prompt")
 class AutoTracesPromptStep(ProcessorStep):
-    """Turns observations (and, in training, the action chunk or rationale) into VLM inputs.
+    """Turns observations (and, in training, the action chunk or rationale) into VLM prompts.
 
-    Training batches carry `action`: the horizon T is drawn per sample and the answer appended for
-    teacher forcing; with rationales in the batch, stage-1 prompts are encoded too. Inference
-    batches carry no action: T comes from `batch["info"]["horizon"]`
-    (int, list or tensor) or `inference_horizon`, and the prompt ends where generation starts.
+    Every batch gets the questions: the prompt for T = `batch["info"]["horizon"]` (int, list or tensor)
+    or `inference_horizon`, ending where generation starts, and the stage-1 rationale prompt. A batch
+    that carries `action` also gets the teacher-forced example (T drawn per sample from
+    `train_horizon_range`, the answer appended); one with rationales, the stage-1 example. The video
+    itself is left to the policy, which keeps past frames when a live loop sends one at a time.
     """
 
     backbone: str = "smollm2"
@@ -126,7 +129,6 @@ class AutoTracesPromptStep(ProcessorStep):
     def __post_init__(self) -> None:
         self.train_horizon_range = tuple(self.train_horizon_range)
         processor = load_processor(self.backbone, revision=self.backbone_revision)
-        self.processor = processor
         token_ids = add_trajectory_tokens(processor.tokenizer)
         video_token = processor.video_token
         self._builder = PromptBuilder(
@@ -153,16 +155,14 @@ class AutoTracesPromptStep(ProcessorStep):
         ids = processor(text=[video_token], videos=[clip], return_tensors="pt")["input_ids"][0]
         return int((ids == processor.tokenizer.convert_tokens_to_ids(video_token)).sum())
 
-    def pixel_values(self, video: Tensor) -> Tensor:
-        """(B, F, C, H, W) floats in [0, 1] -> the backbone's `pixel_values_videos`."""
-        clips = list(video.clamp(0, 1).mul(255).round().to(torch.uint8).cpu())
-        return self.processor.video_processor(videos=clips, return_tensors="pt")["pixel_values_videos"]
+    def _training_horizons(self, valid: Tensor) -> list[int]:
+        """T per sample, drawn from `train_horizon_range` and cut to the sample's real future steps."""
+        low, high = self.train_horizon_range
+        drawn = torch.randint(low, high + 1, (len(valid),))
+        return torch.minimum(drawn, valid).tolist()
 
-    def _horizons(self, info: dict, batch_size: int, valid: Tensor | None) -> list[int]:
-        if valid is not None:
-            low, high = self.train_horizon_range
-            drawn = torch.randint(low, high + 1, (batch_size,))
-            return torch.minimum(drawn, valid).tolist()
+    def _asked_horizons(self, info: dict, batch_size: int) -> list[int]:
+        """T per sample of the question: the one `info` names, else `inference_horizon`."""
         requested = info.get(HORIZON_KEY, self.inference_horizon)
         if isinstance(requested, Tensor):
             requested = requested.flatten().tolist()
@@ -181,55 +181,63 @@ class AutoTracesPromptStep(ProcessorStep):
             raise KeyError(f"AutoTraces needs '{STATE_KEY}' and '{self.video_key}' in the observation.")
         state = observation[STATE_KEY]
         state = state[:, -1] if state.dim() == 3 else state
-        video = observation[self.video_key]
-        video = video.unsqueeze(1) if video.dim() == 4 else video
         batch_size = state.shape[0]
         check_finite(state, STATE_KEY, data)
         history, goal = split_state(state.float().cpu(), self.history_length)
-
-        future, valid = None, None
-        if action is not None:
-            chunk = action.float().cpu()
-            pad = data.get("action_is_pad")
-            pad = torch.zeros(chunk.shape[:2], dtype=torch.bool) if pad is None else pad.cpu().bool()
-            # Waypoints after the first padded step are not real: count the leading valid ones.
-            real = (~pad).long().cumprod(dim=1)
-            check_finite(chunk, ACTION_KEY, data, valid=real.bool())
-            valid = real.sum(dim=1)
-            future = compose_actions(chunk)[..., :2]
-        horizons = self._horizons(transition.get(TransitionKey.INFO) or {}, batch_size, valid)
         tasks = data.get("task") or [self.default_task] * batch_size
         tasks = [tasks] if isinstance(tasks, str) else [task or self.default_task for task in tasks]
 
-        trajectory = []
-        for i in range(batch_size):
-            sample_future = None
-            if future is not None and horizons[i] > 0:
-                keep = int(valid[i]) if self.trajectory_mode == "fixed" else horizons[i]
-                sample_future = future[i, : min(keep, self.max_horizon)]
-            trajectory.append(
-                self._builder.encode(history[i], goal[i], tasks[i], max(horizons[i], 1), future=sample_future)
-            )
-        outputs = {TRAJECTORY_PREFIX + k: v for k, v in self._builder.collate(trajectory).items()}
+        def encode_all(prefix: str, encode) -> None:
+            encoded = [encode(i) for i in range(batch_size)]
+            data.update({prefix + k: v for k, v in self._builder.collate(encoded).items()})
 
+        asked = self._asked_horizons(transition.get(TransitionKey.INFO) or {}, batch_size)
+        encode_all(QUESTION_PREFIX, lambda i: self._builder.encode(history[i], goal[i], tasks[i], asked[i]))
+        encode_all(
+            RATIONALE_QUESTION_PREFIX,
+            lambda i: self._builder.encode(history[i], goal[i], tasks[i], 1, stage=1),
+        )
+        if action is not None:
+            future, valid = self._real_future(action, data)
+            trained = self._training_horizons(valid)
+            # `fixed` learns every real step up to max_horizon in one pass; the others T steps.
+            keep = valid.tolist() if self.trajectory_mode == "fixed" else trained
+            encode_all(
+                TRAJECTORY_PREFIX,
+                lambda i: self._builder.encode(
+                    history[i],
+                    goal[i],
+                    tasks[i],
+                    max(trained[i], 1),
+                    future=future[i, : min(keep[i], self.max_horizon)] if trained[i] > 0 else None,
+                ),
+            )
         rationales = data.get(RATIONALE_KEY)
-        if rationales is not None or action is None:
-            # Stage-1 prompts: with the rationale as answer in training, open-ended at inference.
-            rationales = rationales or [None] * batch_size
-            encoded = [
-                self._builder.encode(history[i], goal[i], tasks[i], 1, rationale=rationales[i], stage=1)
-                for i in range(batch_size)
-            ]
-            outputs.update({RATIONALE_PREFIX + k: v for k, v in self._builder.collate(encoded).items()})
-            outputs[RATIONALE_PREFIX + "present"] = torch.tensor([r is not None for r in rationales])
-        outputs[VIDEO_KEY] = self.pixel_values(video)
+        if rationales is not None:
+            encode_all(
+                RATIONALE_PREFIX,
+                lambda i: self._builder.encode(
+                    history[i], goal[i], tasks[i], 1, rationale=rationales[i], stage=1
+                ),
+            )
+            data[RATIONALE_PREFIX + "present"] = torch.tensor([r is not None for r in rationales])
         index = data.get("index")
         if isinstance(index, Tensor):
-            outputs[INDEX_KEY] = index.flatten()
-        data.update(outputs)
+            data[INDEX_KEY] = index.flatten()
         new = transition.copy()
         new[TransitionKey.COMPLEMENTARY_DATA] = data
         return new
+
+    @staticmethod
+    def _real_future(action: Tensor, data: dict) -> tuple[Tensor, Tensor]:
+        """(B, T, 2) future waypoints composed from the action chunk, and each sample's real steps."""
+        chunk = action.float().cpu()
+        pad = data.get("action_is_pad")
+        pad = torch.zeros(chunk.shape[:2], dtype=torch.bool) if pad is None else pad.cpu().bool()
+        # Waypoints after the first padded step are not real: count the leading valid ones.
+        real = (~pad).long().cumprod(dim=1)
+        check_finite(chunk, ACTION_KEY, data, valid=real.bool())
+        return compose_actions(chunk)[..., :2], real.sum(dim=1)
 
     def get_config(self) -> dict[str, Any]:
         return {

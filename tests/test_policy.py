@@ -137,22 +137,22 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
     checked_points = 0
     for i in range(len(indices)):
         # Rebuild sample i alone, without padding, and feed prompt + generated tokens in one pass.
-        mask = batch["autotraces.trajectory.attention_mask"][i].bool()
+        mask = batch["autotraces.question.attention_mask"][i].bool()
         tokens, points = generated[i]
-        ids = torch.cat([batch["autotraces.trajectory.input_ids"][i][mask], torch.tensor(tokens)])[None]
+        ids = torch.cat([batch["autotraces.question.input_ids"][i][mask], torch.tensor(tokens)])[None]
         values = torch.cat(
-            [batch["autotraces.trajectory.point_values"][i][mask], torch.zeros(len(tokens), 2)]
+            [batch["autotraces.question.point_values"][i][mask], torch.zeros(len(tokens), 2)]
         )
         fed = torch.cat(
             [
-                batch["autotraces.trajectory.point_input_mask"][i][mask],
+                batch["autotraces.question.point_input_mask"][i][mask],
                 torch.zeros(len(tokens), dtype=torch.bool),
             ]
         )
-        times = torch.cat([batch["autotraces.trajectory.point_times"][i][mask], torch.zeros(len(tokens), 2)])
+        times = torch.cat([batch["autotraces.question.point_times"][i][mask], torch.zeros(len(tokens), 2)])
         known = torch.cat(
             [
-                batch["autotraces.trajectory.point_times_known"][i][mask],
+                batch["autotraces.question.point_times_known"][i][mask],
                 torch.zeros(len(tokens), 2, dtype=torch.bool),
             ]
         )
@@ -172,7 +172,7 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
             "point_input_mask": fed[None],
             "point_times": times[None],
             "point_times_known": known[None],
-            "pixel_values_videos": batch["autotraces.pixel_values_videos"][i : i + 1],
+            "pixel_values_videos": policy._pixel_values(batch["observation.images.front"][i : i + 1]),
         }
         with torch.no_grad():
             hidden = policy._hidden_states(inputs)[0]
@@ -190,7 +190,7 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
 
 def _last_tokens(policy, batch):
     """Re-run the generation loop to get raw tokens and points (the policy keeps only the result)."""
-    inputs = policy._model_inputs(batch)
+    inputs = policy._model_inputs(batch, "autotraces.question.")
     result = policy.decode_tokens(inputs, policy.max_new_tokens)
     return list(zip(result.tokens, result.points, strict=True))
 
@@ -216,7 +216,8 @@ def test_predict_action_chunk_and_select_action(point_setup):
     policy.reset()
     first = policy.select_action(batch)
     assert first.shape == (2, 3)
-    assert len(policy._action_queue) == 3
+    assert torch.allclose(first, chunk[:, 0])
+    assert len(policy._action_queue) == 0, "n_action_steps = 1: it re-plans at every step"
     policy.reset()
     assert len(policy._action_queue) == 0
 

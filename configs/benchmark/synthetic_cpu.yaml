@@ -33,9 +33,14 @@ methods:
                  --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
                  --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
+  - name: autotraces-stage1-coordinates-only  # stage 1 of the paper's PointEncoder (no countdown input)
+    evaluate: false
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.point_time_encoding=false, --policy.optimizer_lr=0.001, --steps=40, --save_freq=40,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: autotraces-point-coordinates-only  # the paper's PointEncoder (no countdown), stage 1 + 150 x 2
-    train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.optimizer_lr=0.001,
-                 --policy.point_time_encoding=false, --policy.optimizer_text_head_lr_scale=10,
+    train_args: ["--policy.path={checkpoint:autotraces-stage1-coordinates-only}", --policy.stage=2,
+                 --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
                  --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
                  --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
