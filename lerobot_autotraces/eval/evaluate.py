@@ -2,6 +2,7 @@
 
     autotraces-eval --policy.path=CKPT --dataset.root=TEST --output_dir=OUT
     autotraces-eval --baseline=constant_velocity --dataset.root=TEST --output_dir=OUT [--compare_to=OTHER]
+    autotraces-eval --closed_loop=true --policy.path=CKPT --task=office --episodes=20 --output_dir=OUT
 
 Writes OUT/metrics.md, OUT/metrics.csv, OUT/predictions.npz and plots, then OUT/metrics.json last
 (atomically): an OUT without metrics.json is an evaluation that did not finish.
@@ -24,6 +25,7 @@ from tqdm import tqdm
 
 from ..dataset_contract import NAVIGATION_METADATA, read_navigation_metadata
 from ..geometry import compose_actions, split_state
+from .closed_loop import evaluate_closed_loop
 from .dataset_checks import (
     check_method_history,
     dataset_history,
@@ -72,7 +74,8 @@ class EvalConfig:
     dataset: DatasetRef = field(default_factory=DatasetRef)
     # Folder for metrics, tables, predictions and plots.
     output_dir: str = "outputs/eval"
-    # Built-in baseline instead of a checkpoint: constant_velocity or goal_line.
+    # Built-in baseline instead of a checkpoint: constant_velocity or goal_line (open loop); expert,
+    # straight_to_goal or constant_velocity (closed loop).
     baseline: str | None = None
     # Horizons T to evaluate.
     horizons: list[int] = field(default_factory=lambda: list(DEFAULT_HORIZONS))
@@ -98,6 +101,18 @@ class EvalConfig:
     confidence: float = 0.95
     # Another autotraces-eval output folder, of the same samples: paired differences against that method.
     compare_to: str | None = None
+    # Closed loop instead: drive seeded episodes of the social-navigation environment (no dataset).
+    closed_loop: bool = False
+    # Closed loop: scene family (corridor, plaza, office, street).
+    task: str = "office"
+    # Closed loop: episodes, seeds seed, seed + 1, ... (the same for every method).
+    episodes: int = 20
+    # Closed loop: seed of the first episode.
+    seed: int = 1000
+    # Closed loop: an episode is truncated after this long (s).
+    episode_time_s: float = 120.0
+    # Closed loop: episodes drawn top-down in rollouts.png.
+    max_plots: int = 6
 
     @property
     def all_horizons(self) -> list[int]:
@@ -303,10 +318,21 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     return metrics
 
 
+def _log_closed_loop(result: dict) -> None:
+    for name, row in result["metrics"].items():
+        logger.info("%s  %s = %s %s (n=%d)", result["method"], name, row["mean"], row["ci"], row["n"])
+    for name, diff in result.get("comparison", {}).get("metrics", {}).items():
+        difference = diff["difference"] or 0.0
+        logger.info("%s: %+.4f %s: %s", name, difference, diff["difference_ci"], diff["verdict"])
+
+
 @draccus.wrap()
 def main(cfg: EvalConfig) -> None:
     logging.basicConfig(level=logging.INFO)
     try:
+        if cfg.closed_loop:
+            _log_closed_loop(evaluate_closed_loop(cfg))
+            return
         metrics = evaluate(cfg)
     except EvalError as err:
         sys.exit(f"autotraces-eval: {err}")

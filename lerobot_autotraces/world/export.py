@@ -60,7 +60,14 @@ FORMATS = {
     "gnm": FormatSpec(camera_fps=4.0, image_size=(160, 120), hfov_deg=90.0),
 }
 # Camera height above the floor by robot (m).
-_MOUNT_M = {"spot": 0.75, "jackal": 0.5}
+MOUNT_HEIGHT_M = {"spot": 0.75, "jackal": 0.5}
+
+
+def format_camera(raw_format: str, robot: str, size: tuple[int, int] | None = None) -> Camera:
+    """The camera a raw format's frames are rendered with: its native size (or `size`), its field of view,
+    and the robot's mount height (the closed-loop environment renders with the same one)."""
+    spec = FORMATS[raw_format]
+    return Camera(*(size or spec.image_size), hfov_deg=spec.hfov_deg, mount_height_m=MOUNT_HEIGHT_M[robot])
 
 
 # A named alias, which draccus's help reads (it skips annotations with quotes in them).
@@ -171,8 +178,7 @@ def write_episode(cfg: WorldConfig, index: int) -> list[dict[str, Any]]:
     scene = episode_scene(cfg.family_list, cfg.seed, index)
     episode = simulate(scene, cfg.simulation())
     robot = _robot(cfg, index)
-    spec = FORMATS[cfg.format]
-    camera = Camera(*cfg.size, hfov_deg=spec.hfov_deg, mount_height_m=_MOUNT_M[robot])
+    camera = format_camera(cfg.format, robot, cfg.size)
     renderer = Renderer(scene, camera)
     steps = episode.steps_at(cfg.fps)
     name = _name(cfg, scene.family, index, robot)

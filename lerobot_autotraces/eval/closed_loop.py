@@ -1,0 +1,202 @@
+"""`autotraces-eval --closed_loop=true`: one method driving seeded social-navigation episodes.
+
+    autotraces-eval --closed_loop=true --policy.path=CKPT --task=office --episodes=20 --output_dir=OUT
+    autotraces-eval --closed_loop=true --baseline=expert --task=office --episodes=20 --output_dir=OUT
+
+Episode k runs the scene of seed `seed + k` (the same seeds for every method, so methods are compared
+episode by episode). Each finished episode is appended to OUT/episodes.jsonl as it ends (a rerun with the
+same settings resumes after the last one); OUT/metrics.json, written last and atomically, holds every
+social-navigation metric's mean with a 95 % bootstrap interval over episodes.
+"""
+
+import json
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+from lerobot.envs.utils import env_to_policy_features
+from tqdm import tqdm
+
+from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
+from .closed_loop_drivers import REFERENCES, Driver, PolicyDriver, ReferenceDriver
+from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
+from .rollout_plots import outcome, plot_rollouts
+
+logger = logging.getLogger(__name__)
+
+EPISODES_FILE = "episodes.jsonl"
+METRICS_FILE = "metrics.json"
+# Reported metrics, each with whether higher is better (for paired comparisons).
+HIGHER_IS_BETTER = {
+    "success": True,
+    "collision": False,
+    "collision_obstacle": False,
+    "collision_person": False,
+    "timeout": False,
+    "time_to_goal_s": False,
+    "path_length_ratio": False,
+    "spl": True,
+    "min_person_distance_m": True,
+    "intimate_space_share": False,
+    "personal_space_share": False,
+    "path_irregularity_rad_per_m": False,
+    "mean_jerk_mps3": False,
+}
+
+
+def _settings(cfg) -> dict:
+    """What makes two runs' episodes the same: a resumed run must match them."""
+    return {
+        "method": cfg.policy.path or cfg.baseline,
+        "task": cfg.task,
+        "seed": cfg.seed,
+        "episode_time_s": cfg.episode_time_s,
+        "batch_size": cfg.batch_size,
+    }
+
+
+def _make_driver(cfg, env_cfg: AutoTracesSocialNavEnv) -> Driver:
+    if (cfg.policy.path is None) == (cfg.baseline is None):
+        raise EvalError("give exactly one of --policy.path=CHECKPOINT or --baseline=NAME.")
+    if cfg.baseline is not None:
+        if cfg.baseline not in REFERENCES:
+            raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
+        return ReferenceDriver(cfg.baseline, env_cfg.history_length)
+    return PolicyDriver(cfg.policy.path, cfg.device, cfg.trust_remote_code, env_to_policy_features(env_cfg))
+
+
+def _stack(observations: list[dict]) -> dict:
+    return {
+        "pixels": {"front": np.stack([o["pixels"]["front"] for o in observations])},
+        "agent_pos": np.stack([o["agent_pos"] for o in observations]),
+    }
+
+
+def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> list[tuple[dict, object, float]]:
+    """Run one episode per environment to its end; (metrics, episode log, policy s per step) each."""
+    observations = [env.reset(seed=seed)[0] for env, seed in zip(envs, seeds, strict=True)]
+    driver.reset()
+    finished: list[tuple[dict, object] | None] = [None] * len(envs)
+    policy_s, steps = 0.0, 0
+    while any(f is None for f in finished):
+        start = time.perf_counter()
+        actions = driver.act(_stack(observations), envs)
+        policy_s += time.perf_counter() - start
+        steps += 1
+        for i, env in enumerate(envs):
+            if finished[i] is not None:
+                continue  # a finished episode's last observation keeps the batch whole
+            observations[i], _, terminated, truncated, info = env.step(actions[i])
+            if terminated or truncated:
+                finished[i] = info["social_metrics"], info["episode_log"]
+    return [(metrics, log, policy_s / steps) for metrics, log in finished]
+
+
+def _read_done(out: Path, settings: dict) -> list[dict]:
+    path = out / EPISODES_FILE
+    if not path.is_file():
+        return []
+    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+    if rows and rows[0]["settings"] != settings:
+        raise EvalError(
+            f"{path} holds episodes run with other settings ({rows[0]['settings']}); use another "
+            "--output_dir or delete it."
+        )
+    return rows
+
+
+def summarize(rows: list[dict], bootstrap: Bootstrap | None) -> dict[str, dict]:
+    """Mean and 95 % interval over episodes of each metric (NaN values, e.g. time to goal of a failed
+    episode, are left out and counted in `n`)."""
+    summary = {}
+    episodes = np.arange(len(rows))
+    for name in HIGHER_IS_BETTER:
+        values = np.array([float(row["metrics"][name]) for row in rows])
+        valid = np.isfinite(values)
+        summary[name] = {
+            "mean": float(values[valid].mean()) if valid.any() else None,
+            "ci": cluster_bootstrap_ci(values, episodes, bootstrap) if bootstrap else None,
+            "n": int(valid.sum()),
+        }
+    return summary
+
+
+def compare(rows: list[dict], name: str, other_dir: Path, bootstrap: Bootstrap | None) -> dict:
+    """Paired differences (this - other) per metric over the seeds both runs share."""
+    summary = other_dir / METRICS_FILE
+    other_name = json.loads(summary.read_text())["method"] if summary.is_file() else other_dir.name
+    path = other_dir / EPISODES_FILE
+    if not path.is_file():
+        raise EvalError(f"--compare_to={other_dir} has no {EPISODES_FILE}: not a closed-loop output.")
+    other = {r["seed"]: r for r in (json.loads(line) for line in path.read_text().splitlines() if line)}
+    shared = [row for row in rows if row["seed"] in other]
+    if not shared:
+        raise EvalError(f"{other_dir} ran none of these seeds: a paired comparison needs the same episodes.")
+    seeds = np.array([row["seed"] for row in shared])
+    out = {}
+    for metric, higher in HIGHER_IS_BETTER.items():
+        a = np.array([float(row["metrics"][metric]) for row in shared])
+        b = np.array([float(other[row["seed"]]["metrics"][metric]) for row in shared])
+        difference = paired_difference(a, b, seeds, lower_is_better=not higher, bootstrap=bootstrap)
+        out[metric] = difference.to_dict(name, other_name)
+    return out
+
+
+def _table(name: str, summary: dict) -> str:
+    lines = [f"| metric | {name} | 95 % interval | n |", "|---|---|---|---|"]
+    for metric, row in summary.items():
+        mean = "—" if row["mean"] is None else f"{row['mean']:.3f}"
+        ci = "—" if row["ci"] is None else f"[{row['ci'][0]:.3f}, {row['ci'][1]:.3f}]"
+        lines.append(f"| {metric} | {mean} | {ci} | {row['n']} |")
+    return "\n".join(lines) + "\n"
+
+
+def evaluate_closed_loop(cfg) -> dict:
+    """Run `cfg.episodes` seeded episodes of `cfg.task` with one method; write and return its metrics."""
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / METRICS_FILE).unlink(missing_ok=True)
+    env_cfg = AutoTracesSocialNavEnv(task=cfg.task, episode_time_s=cfg.episode_time_s)
+    driver = _make_driver(cfg, env_cfg)
+    settings = _settings(cfg)
+    rows = _read_done(out, settings)
+    seeds = [cfg.seed + k for k in range(cfg.episodes)]
+    todo = [s for s in seeds if s not in {row["seed"] for row in rows}]
+    envs = [SocialNavEnv(**env_cfg.gym_kwargs) for _ in range(min(cfg.batch_size, max(len(todo), 1)))]
+    plotted: list[tuple[object, str]] = []
+    bar = tqdm(total=len(seeds), initial=len(rows), unit="episode", desc=f"closed loop ({driver.name})")
+    with open(out / EPISODES_FILE, "a") as sink, bar:
+        for start in range(0, len(todo), len(envs)):
+            wave = todo[start : start + len(envs)]
+            results = _run_wave(driver, envs[: len(wave)], wave)
+            for seed, (metrics, log, policy_s) in zip(wave, results, strict=True):
+                row = {"seed": seed, "metrics": metrics, "policy_s_per_step": policy_s, "settings": settings}
+                sink.write(json.dumps(row) + "\n")
+                sink.flush()
+                rows.append(row)
+                if len(plotted) < cfg.max_plots:
+                    plotted.append((log, f"{driver.name} · seed {seed} · {outcome(metrics)}"))
+            bar.update(len(wave))
+    rows = sorted((r for r in rows if r["seed"] in seeds), key=lambda r: r["seed"])
+    if plotted:
+        plot_rollouts(plotted, out / "rollouts.png")
+    result = {
+        "method": cfg.name or driver.name,
+        "closed_loop": True,
+        "task": cfg.task,
+        "episodes": len(rows),
+        "seeds": [row["seed"] for row in rows],
+        "episode_time_s": cfg.episode_time_s,
+        "policy_s_per_step": float(np.mean([row["policy_s_per_step"] for row in rows])),
+        "metrics": summarize(rows, cfg.bootstrap),
+    }
+    if cfg.compare_to:
+        paired = compare(rows, result["method"], Path(cfg.compare_to), cfg.bootstrap)
+        result["comparison"] = {"to": str(cfg.compare_to), "metrics": paired}
+    (out / "metrics.md").write_text(_table(result["method"], result["metrics"]))
+    tmp = out / (METRICS_FILE + ".tmp")
+    tmp.write_text(json.dumps(result, indent=2))
+    tmp.replace(out / METRICS_FILE)
+    logger.info("Wrote %s", out / METRICS_FILE)
+    return result

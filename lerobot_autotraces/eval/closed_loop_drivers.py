@@ -1,0 +1,90 @@
+"""Who drives a closed-loop episode: any LeRobot checkpoint, or a reference that needs no training.
+
+Every driver answers a batch of environment observations with one (dx, dy, dyaw) motion per environment,
+through the same interface, so all methods run under the same rules on the same seeded episodes.
+"""
+
+from pathlib import Path
+from typing import Protocol
+
+import numpy as np
+import torch
+from lerobot.envs.utils import preprocess_observation
+from lerobot.policies.factory import get_policy_class, make_pre_post_processors
+
+from ..envs import SocialNavEnv, check_policy_features
+from ..geometry import split_state
+from .metrics import EvalError
+from .predictors import load_policy_config
+
+# Cruise speed of straight_to_goal (m/s): the world's expert drives 0.95-1.19 m/s on average.
+CRUISE_SPEED_MPS = 1.1
+REFERENCES = ("expert", "straight_to_goal", "constant_velocity")
+
+
+class Driver(Protocol):
+    name: str
+
+    def reset(self) -> None: ...
+
+    def act(self, observation: dict, envs: list[SocialNavEnv]) -> np.ndarray: ...
+
+
+def _motion_to(points: np.ndarray) -> np.ndarray:
+    """(B, 3) motions to `points` (B, 2) in the robot frame, facing along the way (as the data's actions)."""
+    heading = np.arctan2(points[:, 1], points[:, 0])
+    moving = np.linalg.norm(points, axis=1) > 1e-6
+    return np.stack([points[:, 0], points[:, 1], np.where(moving, heading, 0.0)], axis=1).astype(np.float32)
+
+
+class ReferenceDriver:
+    """expert: the world's planner (sees the map and every person); straight_to_goal: at cruise speed
+    towards the state's goal; constant_velocity: repeat the last step's motion (from rest it stays put)."""
+
+    def __init__(self, name: str, history_length: int) -> None:
+        if name not in REFERENCES:
+            raise EvalError(f"unknown closed-loop reference {name!r}; choose one of {', '.join(REFERENCES)}.")
+        self.name, self.history_length = name, history_length
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: dict, envs: list[SocialNavEnv]) -> np.ndarray:
+        if self.name == "expert":
+            return np.stack([env.expert_action() for env in envs])
+        history, goal = split_state(observation["agent_pos"].astype(np.float64), self.history_length)
+        if self.name == "constant_velocity":
+            return _motion_to(-history[:, -1])
+        distance = np.linalg.norm(goal, axis=1, keepdims=True)
+        step = np.minimum(distance, CRUISE_SPEED_MPS / envs[0].fps)
+        return _motion_to(goal / np.maximum(distance, 1e-9) * step)
+
+
+class PolicyDriver:
+    """A LeRobot checkpoint with its saved processors, called as lerobot-eval calls it: `reset()` per
+    episode, then `select_action` on one observation per step."""
+
+    def __init__(self, path: str | Path, device: str, trust_remote_code: bool, env_features: dict) -> None:
+        config = load_policy_config(path, device, trust_remote_code)
+        try:
+            check_policy_features(config.input_features, env_features)
+        except ValueError as err:
+            raise EvalError(str(err)) from err
+        self.policy = get_policy_class(config.type).from_pretrained(path, config=config).eval()
+        self.pre, self.post = make_pre_post_processors(
+            config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}
+        )
+        self.name = config.type if config.type != "autotraces" else f"autotraces-{config.trajectory_mode}"
+        self.config = config
+
+    def reset(self) -> None:
+        self.policy.reset()
+        self.pre.reset()
+        self.post.reset()
+
+    def act(self, observation: dict, envs: list[SocialNavEnv]) -> np.ndarray:
+        batch = preprocess_observation(observation)
+        batch["task"] = [env.task_description for env in envs]
+        with torch.inference_mode():
+            action = self.post(self.policy.select_action(self.pre(batch)))
+        return action.float().cpu().numpy()

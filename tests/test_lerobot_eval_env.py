@@ -1,0 +1,129 @@
+"""Stock lerobot-eval runs a stock ACT checkpoint in `--env.type=autotraces_social_nav` (installed plugin, no
+extra flag), and refuses a policy whose inputs the environment does not give, naming them."""
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+BIN = Path(sys.executable).parent
+pytestmark = pytest.mark.slow  # two lerobot CLI runs: about a minute on two cores
+
+
+def _run(tool: str, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, HF_HUB_OFFLINE="1")
+    return subprocess.run([str(BIN / tool), *args], capture_output=True, text=True, env=env, timeout=600)
+
+
+@pytest.fixture(scope="module")
+def act_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("act")
+    train = _run(
+        "lerobot-train",
+        "--policy.type=act",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.chunk_size=10",
+        "--policy.n_action_steps=10",
+        "--policy.dim_model=64",
+        "--policy.n_encoder_layers=1",
+        "--policy.n_decoder_layers=1",
+        "--policy.dim_feedforward=128",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--dataset.repo_id=local/sample",
+        f"--dataset.root={sample_dataset_root}",
+        "--num_workers=0",
+        "--batch_size=2",
+        "--steps=2",
+        "--save_freq=2",
+        f"--output_dir={out / 'train'}",
+    )
+    assert train.returncode == 0, train.stderr[-3000:]
+    return out / "train" / "checkpoints" / "last" / "pretrained_model"
+
+
+def _eval(checkpoint: Path, out: Path, *args: str) -> subprocess.CompletedProcess:
+    return _run(
+        "lerobot-eval",
+        f"--policy.path={checkpoint}",
+        "--policy.device=cpu",
+        "--env.type=autotraces_social_nav",
+        "--env.task=office",
+        "--env.episode_time_s=4",
+        "--eval.n_episodes=2",
+        "--eval.batch_size=2",
+        "--seed=1000",
+        f"--output_dir={out}",
+        *args,
+    )
+
+
+def test_lerobot_eval_runs_act_in_the_environment(act_checkpoint, tmp_path):
+    result = _eval(act_checkpoint, tmp_path / "eval")
+    assert result.returncode == 0, result.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 2 and 0.0 <= info["overall"]["pc_success"] <= 100.0
+    videos = [Path(p) for p in info["overall"]["video_paths"]]
+    assert len(videos) == 2 and all(p.is_file() and p.stat().st_size > 0 for p in videos)
+
+
+def test_lerobot_eval_names_the_inputs_the_environment_lacks(act_checkpoint, tmp_path):
+    result = _eval(act_checkpoint, tmp_path / "eval", "--env.history_length=7")
+    assert result.returncode != 0
+    assert "observation.state: the policy expects (18,), the environment gives (16,)" in result.stderr
+
+
+@pytest.fixture(scope="module")
+def autotraces_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("autotraces")
+    train = _run(
+        "lerobot-train",
+        "--policy.type=autotraces",
+        "--policy.backbone=tiny",
+        "--policy.video_frames=2",
+        "--policy.max_horizon=8",
+        "--policy.train_horizon_range=[2,4]",
+        "--policy.inference_horizon=4",
+        "--policy.device=cpu",
+        "--policy.push_to_hub=false",
+        "--dataset.repo_id=local/sample",
+        f"--dataset.root={sample_dataset_root}",
+        "--num_workers=0",
+        "--batch_size=2",
+        "--steps=2",
+        "--save_freq=2",
+        f"--output_dir={out / 'train'}",
+    )
+    assert train.returncode == 0, train.stderr[-3000:]
+    return out / "train" / "checkpoints" / "last" / "pretrained_model"
+
+
+def test_lerobot_eval_runs_autotraces_live_in_the_environment(autotraces_checkpoint, tmp_path):
+    """One observation per step through select_action: the policy keeps the frames of its video."""
+    result = _eval(autotraces_checkpoint, tmp_path / "eval")
+    assert result.returncode == 0, result.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 2
+    assert len(info["overall"]["video_paths"]) == 2
+
+
+def test_closed_loop_evaluation_of_a_checkpoint(autotraces_checkpoint, tmp_path):
+    from lerobot_autotraces.eval.closed_loop import evaluate_closed_loop
+    from lerobot_autotraces.eval.evaluate import EvalConfig, PolicyRef
+
+    cfg = EvalConfig(
+        policy=PolicyRef(path=str(autotraces_checkpoint)),
+        closed_loop=True,
+        episodes=2,
+        batch_size=2,
+        episode_time_s=3,
+        output_dir=str(tmp_path / "closed"),
+        bootstrap_resamples=200,
+    )
+    result = evaluate_closed_loop(cfg)
+    assert result["method"] == "autotraces-point" and result["episodes"] == 2
+    assert result["seeds"] == [1000, 1001]
+    assert (tmp_path / "closed" / "rollouts.png").is_file()
