@@ -140,9 +140,7 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
         mask = batch["autotraces.question.attention_mask"][i].bool()
         tokens, points = generated[i]
         ids = torch.cat([batch["autotraces.question.input_ids"][i][mask], torch.tensor(tokens)])[None]
-        values = torch.cat(
-            [batch["autotraces.question.point_values"][i][mask], torch.zeros(len(tokens), 2)]
-        )
+        values = torch.cat([batch["autotraces.question.point_values"][i][mask], torch.zeros(len(tokens), 2)])
         fed = torch.cat(
             [
                 batch["autotraces.question.point_input_mask"][i][mask],
