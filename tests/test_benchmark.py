@@ -10,6 +10,7 @@ import pytest
 
 from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark
 from lerobot_autotraces.eval.claims import ClaimSpec
+from lerobot_autotraces.eval.closed_loop_suite import ClosedLoopSpec
 
 TINY_TRAIN = [
     "--policy.device=cpu",
@@ -60,6 +61,9 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
             MethodSpec(name="constant_velocity", baseline="constant_velocity"),
         ],
         claims=[ClaimSpec(better="autotraces-point", worse="constant_velocity", source="paper Table 1")],
+        closed_loop=ClosedLoopSpec(
+            episodes=2, batch_size=2, episode_time_s=3, n_action_steps=2, references=["straight_to_goal"]
+        ),
     )
     results = run_benchmark(cfg)
     rows = results["sample"]
@@ -82,6 +86,12 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
     curve = summary["learning_curves"]["autotraces-point"]
     assert [point["step"] for point in curve] == [1, 2] and all(p["L2"] is not None for p in curve)
     assert (tmp_path / "learning_curve.png").stat().st_size > 5_000
+    # Closed loop: the trained methods and the reference drive the same seeded episodes, paired.
+    assert set(summary["closed_loop"]) == {"autotraces-point", "act", "straight_to_goal"}
+    assert all(r["seeds"] == [1000, 1001] for r in summary["closed_loop"].values())
+    assert summary["closed_loop"]["act"]["n_action_steps"] == 2
+    report = (tmp_path / "closed_loop" / "closed_loop.md").read_text()
+    assert "| act |" in report and "Paired differences to `autotraces-point`" in report
 
     weights = tmp_path / "runs" / "act" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
     trained_at = weights.stat().st_mtime_ns

@@ -4,7 +4,8 @@ and the plots per test set.
 
     autotraces-benchmark --config_path=configs/benchmark/NAME.yaml
 
-A suite may build its own data from the synthetic world (`synthetic:`), chain trainings
+A suite may build its own data from the synthetic world (`synthetic:`), run its methods in closed loop
+(`closed_loop:`, seeded episodes of the social-navigation environment), chain trainings
 (`{checkpoint:NAME}` in train_args names an earlier method's last checkpoint), keep a method as a
 training stage only (`evaluate: false`) and draw validation learning curves (`learning_curve: true`).
 Finished trainings (a `last` checkpoint at the configured step) and complete evaluations are skipped on
@@ -23,6 +24,7 @@ from lerobot.datasets import LeRobotDataset
 
 from ..dataset_contract import read_navigation_metadata
 from .claims import ClaimSpec, check_claim, claims_table
+from .closed_loop_suite import ClosedLoopSpec, run_closed_loop
 from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
@@ -94,6 +96,8 @@ class BenchmarkConfig:
     device: str = "cpu"
     # Let checkpoints' backbones run their own modelling code when evaluated (never read from a checkpoint).
     trust_remote_code: bool = False
+    # Also drive seeded episodes of the social-navigation environment with the methods and references.
+    closed_loop: ClosedLoopSpec | None = None
 
 
 def use_synthetic_data(cfg: BenchmarkConfig) -> None:
@@ -277,6 +281,10 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         results[test.name] = [rows[t] for rows in per_method]
         claims[test.name] = _write_test_report(test, results[test.name], evaluated, cfg)
     summary = {"results": results, "claims": claims, "learning_curves": curves}
+    if cfg.closed_loop is not None:
+        trained = {m.name: checkpoints[m.name] for m in evaluated}
+        closed = run_closed_loop(cfg.closed_loop, trained, Path(cfg.output_dir) / "closed_loop", cfg)
+        summary["closed_loop"] = closed
     (Path(cfg.output_dir) / "benchmark.json").write_text(json.dumps(summary, indent=2))
     return results
 

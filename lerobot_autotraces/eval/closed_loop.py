@@ -53,6 +53,7 @@ def _settings(cfg) -> dict:
         "seed": cfg.seed,
         "episode_time_s": cfg.episode_time_s,
         "batch_size": cfg.batch_size,
+        "n_action_steps": cfg.n_action_steps,
     }
 
 
@@ -63,7 +64,8 @@ def _make_driver(cfg, env_cfg: AutoTracesSocialNavEnv) -> Driver:
         if cfg.baseline not in REFERENCES:
             raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
         return ReferenceDriver(cfg.baseline, env_cfg.history_length)
-    return PolicyDriver(cfg.policy.path, cfg.device, cfg.trust_remote_code, env_to_policy_features(env_cfg))
+    features = env_to_policy_features(env_cfg)
+    return PolicyDriver(cfg.policy.path, cfg.device, cfg.trust_remote_code, features, cfg.n_action_steps)
 
 
 def _stack(observations: list[dict]) -> dict:
@@ -188,6 +190,7 @@ def evaluate_closed_loop(cfg) -> dict:
         "episodes": len(rows),
         "seeds": [row["seed"] for row in rows],
         "episode_time_s": cfg.episode_time_s,
+        "n_action_steps": cfg.n_action_steps,
         "policy_s_per_step": float(np.mean([row["policy_s_per_step"] for row in rows])),
         "metrics": summarize(rows, cfg.bootstrap),
     }

@@ -64,12 +64,23 @@ class PolicyDriver:
     """A LeRobot checkpoint with its saved processors, called as lerobot-eval calls it: `reset()` per
     episode, then `select_action` on one observation per step."""
 
-    def __init__(self, path: str | Path, device: str, trust_remote_code: bool, env_features: dict) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        device: str,
+        trust_remote_code: bool,
+        env_features: dict,
+        n_action_steps: int | None = None,
+    ) -> None:
         config = load_policy_config(path, device, trust_remote_code)
         try:
             check_policy_features(config.input_features, env_features)
         except ValueError as err:
             raise EvalError(str(err)) from err
+        if n_action_steps is not None:
+            if not hasattr(config, "n_action_steps"):
+                raise EvalError(f"{path}: a {config.type} policy has no n_action_steps to set.")
+            config.n_action_steps = n_action_steps
         self.policy = get_policy_class(config.type).from_pretrained(path, config=config).eval()
         self.pre, self.post = make_pre_post_processors(
             config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}

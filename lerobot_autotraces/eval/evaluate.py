@@ -113,6 +113,8 @@ class EvalConfig:
     episode_time_s: float = 120.0
     # Closed loop: episodes drawn top-down in rollouts.png.
     max_plots: int = 6
+    # Closed loop: motions a policy executes before it re-plans (None = the checkpoint's n_action_steps).
+    n_action_steps: int | None = None
 
     @property
     def all_horizons(self) -> list[int]:
