@@ -5,8 +5,9 @@
 
 Synthetic world (SCAND-style ROS1 bags) -> autotraces-convert -> autotraces-annotate (offline
 geometric rationales) -> stage 1 -> stage 2 (stock lerobot-train) -> the text baseline, ACT and
-constant velocity -> autotraces-eval on a held-out split and a held-out scene family -> report.md.
-Every stage is skipped when its output is already there, so a rerun resumes.
+constant velocity -> autotraces-eval on a held-out split and a held-out scene family -> a few closed-loop
+episodes of the held-out family in the social-navigation environment -> report.md. Every stage is
+skipped when its output is already there, so a rerun resumes.
 """
 
 import json
@@ -19,6 +20,7 @@ import draccus
 
 from .eval.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
 from .eval.claims import ClaimSpec
+from .eval.closed_loop_suite import ClosedLoopSpec
 from .eval.synthetic_data import SyntheticDataSpec
 
 logger = logging.getLogger(__name__)
@@ -54,13 +56,20 @@ class DemoScale:
     eval_samples: int
     # Peak learning rate of every AutoTraces run (the paper's 2e-5 / 2e-4 need far more steps).
     learning_rate: float
+    # Closed loop: seeded episodes of the held-out family and each one's time limit (s).
+    closed_loop_episodes: int
+    closed_loop_time_s: float
 
 
 # Sized for 20 minutes on 2 cores. The `text` baseline's steps are longer (history and answers written as
 # digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2. The world, its splits and the
 # budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen.
-FULL = DemoScale("smollm2", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3)
-QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3)
+FULL = DemoScale("smollm2", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3, 4, 120.0)
+QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3, 2, 4.0)
+# Closed loop in the demo: `point` and ACT re-plan every 5 s beside the references. The text baseline
+# writes ~140 tokens per re-plan (minutes per episode on a CPU); it runs closed-loop in synthetic_cpu.
+CLOSED_LOOP_METHODS = ["autotraces-point", "act"]
+CLOSED_LOOP_REPLAN_STEPS = 5
 
 # Stage 2 on a short budget, chosen on the validation split (configs/benchmark/demo_validation.yaml): the
 # parts that start untrained (new token rows, text head, point modules) learn faster and the L1 term is
@@ -166,6 +175,14 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
         max_samples=scale.eval_samples,
         # One batch per horizon: a cached decoding step costs about the same for 1 or 24 samples on CPU.
         batch_size=scale.eval_samples,
+        closed_loop=ClosedLoopSpec(
+            task=HELD_OUT_FAMILY,
+            episodes=scale.closed_loop_episodes,
+            episode_time_s=scale.closed_loop_time_s,
+            batch_size=scale.closed_loop_episodes,
+            n_action_steps=CLOSED_LOOP_REPLAN_STEPS,
+            methods=CLOSED_LOOP_METHODS,
+        ),
     )
 
 
@@ -217,7 +234,8 @@ def write_report(
     cfg: DemoConfig, scale: DemoScale, suite: BenchmarkConfig, results: dict, seconds: float
 ) -> Path:
     out = Path(suite.output_dir)
-    claims = json.loads((out / "benchmark.json").read_text())["claims"]
+    summary = json.loads((out / "benchmark.json").read_text())
+    claims = summary["claims"]
     lines = [
         "# AutoTraces demo report",
         "",
@@ -252,11 +270,25 @@ def write_report(
             f"![L2 against horizon]({test}/l2_vs_horizon.png)",
             "",
         ]
+    closed_loop = (out / "closed_loop" / "closed_loop.md").read_text().split("\n", 1)[-1]
+    lines += [
+        f"## Closed loop on `{HELD_OUT_FAMILY}`",
+        "",
+        f"{scale.closed_loop_episodes} seeded episodes per method (too few to separate most methods: read "
+        f"the intervals); policies re-plan every {CLOSED_LOOP_REPLAN_STEPS} steps. `expert` is the world's "
+        "own planner, an upper bound.",
+        closed_loop,
+        "![rollouts](closed_loop/autotraces-point/rollouts.png)",
+        "",
+    ]
     lines += [f"Wall-clock: {seconds:.0f} s for the stages this run did (finished ones are skipped)."]
     report = cfg.output_dir / "report.md"
     report.write_text("\n".join(lines) + "\n")
     (cfg.output_dir / "report.json").write_text(
-        json.dumps({"results": results, "claims": claims, "seconds": seconds}, indent=2)
+        json.dumps(
+            {"results": results, "claims": claims, "closed_loop": summary["closed_loop"], "seconds": seconds},
+            indent=2,
+        )
     )
     return report
 

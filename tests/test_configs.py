@@ -7,6 +7,7 @@ import pytest
 from lerobot.configs.train import TrainPipelineConfig
 
 import lerobot_policy_autotraces  # noqa: F401  (registers the policy type)
+from lerobot_autotraces.eval.closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec
 
 CONFIGS = sorted((Path(__file__).parents[1] / "configs" / "train").glob("*.json"))
 # The paper's rates for the 7B recipes; the CPU stage 2 uses the demo's short-budget rate.
@@ -44,6 +45,18 @@ def test_benchmark_suite_parses_and_refers_only_to_its_own_methods(path):
         for arg in method.train_args:
             for ref in CHECKPOINT_REF.findall(arg):
                 assert ref in names[:k], f"{method.name} starts from {ref}, which is not trained before it"
+    if cfg.closed_loop is not None:
+        check_closed_loop_spec(
+            cfg.closed_loop, [m.name for m in cfg.methods if m.evaluate and m.baseline is None]
+        )
+
+
+def test_a_closed_loop_section_naming_an_untrained_method_is_refused():
+    spec = ClosedLoopSpec(methods=["autotraces-point", "goal_line"])
+    with pytest.raises(ValueError, match="goal_line"):
+        check_closed_loop_spec(spec, ["autotraces-point"])
+    with pytest.raises(ValueError, match="teleport"):
+        check_closed_loop_spec(ClosedLoopSpec(references=["teleport"]), ["autotraces-point"])
 
 
 def test_the_7b_recipes_train_in_4_bits_as_the_paper():

@@ -23,6 +23,12 @@ def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     assert [r["policy"] for r in results["held_out_scene"]][0] == "autotraces-point"
     assert results["held_out_scene"][0]["horizons"]["10"]["n"] > 0
     assert "L2_ci" in results["held_out_split"][0]["horizons"]["5"]
+    # Closed loop: point, ACT and the references on the same seeded episodes of the held-out family.
+    assert "## Closed loop on `office`" in text and "| expert |" in text
+    references = {"expert", "straight_to_goal", "constant_velocity"}
+    assert set(saved["closed_loop"]) == {"autotraces-point", "act", *references}
+    assert all(r["seeds"] == [1000, 1001] for r in saved["closed_loop"].values())
+    assert (tmp_path / "closed_loop" / "autotraces-point" / "rollouts.png").stat().st_size > 5_000
     # A rerun resumes: every stage is found finished and the same numbers come back.
     again = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1))
     assert json.loads((again.parent / "report.json").read_text())["results"] == results

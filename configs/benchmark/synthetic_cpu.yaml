@@ -80,3 +80,8 @@ claims:
   - {better: autotraces-point, worse: diffusion, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: constant_velocity, metric: L2, source: baseline}
   - {better: autotraces-point, worse: goal_line, metric: L2, source: baseline}
+# Closed loop: the same 16 seeded episodes of the held-out `office` family for every method and reference;
+# every policy executes 5 of its motions, then re-plans. Paired differences to autotraces-point.
+closed_loop: {task: office, episodes: 16, seed: 1000, episode_time_s: 120, batch_size: 8, n_action_steps: 5,
+              methods: [autotraces-point, llava-video-text, act, diffusion],
+              references: [expert, straight_to_goal, constant_velocity], compare_to: autotraces-point}

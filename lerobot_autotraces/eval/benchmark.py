@@ -24,7 +24,7 @@ from lerobot.datasets import LeRobotDataset
 
 from ..dataset_contract import read_navigation_metadata
 from .claims import ClaimSpec, check_claim, claims_table
-from .closed_loop_suite import ClosedLoopSpec, run_closed_loop
+from .closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec, run_closed_loop
 from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
@@ -266,6 +266,8 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
     evaluated = [m for m in cfg.methods if m.evaluate]
     if not evaluated or not cfg.test_datasets:
         raise ValueError("A benchmark needs at least one evaluated method and one test dataset.")
+    if cfg.closed_loop is not None:
+        check_closed_loop_spec(cfg.closed_loop, [m.name for m in evaluated if m.baseline is None])
     checkpoints = _train_all(cfg)
     curves = {
         m.name: learning_curve(m, Path(cfg.output_dir) / "runs" / m.name, cfg)

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .closed_loop import evaluate_closed_loop
+from .closed_loop_drivers import REFERENCES
 from .evaluate import EvalConfig, PolicyRef
 
 # Columns of the closed-loop table: metric, and how it reads.
@@ -42,6 +43,21 @@ class ClosedLoopSpec:
     methods: list[str] | None = None
     # Method every other is compared with (paired over episodes); None = the first method.
     compare_to: str | None = None
+
+
+def check_closed_loop_spec(spec: ClosedLoopSpec, trained: list[str]) -> None:
+    """Refuse, before any training, a closed-loop section that names what the suite does not train."""
+    unknown = sorted(set(spec.methods or []) - set(trained))
+    if unknown:
+        raise ValueError(
+            f"closed_loop.methods {unknown} are not among the suite's trained methods {trained}."
+        )
+    bad = sorted(set(spec.references) - set(REFERENCES))
+    if bad:
+        raise ValueError(f"closed_loop.references {bad} are unknown; choose from {REFERENCES}.")
+    runs = [*(spec.methods or trained), *spec.references]
+    if spec.compare_to is not None and spec.compare_to not in runs:
+        raise ValueError(f"closed_loop.compare_to={spec.compare_to!r} is not one of the runs {runs}.")
 
 
 def run_closed_loop(spec: ClosedLoopSpec, checkpoints: dict[str, Path | None], out: Path, cfg) -> dict:
