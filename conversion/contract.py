@@ -1,4 +1,4 @@
-"""One segment's poses and images -> the per-frame features of the dataset contract (README, "The task and the dataset contract")."""
+"""One segment's poses and images -> the per-frame features of the dataset contract (see README)."""
 
 import cv2
 import numpy as np
