@@ -28,6 +28,7 @@ methods:
                  --policy.point_loss_weight=0.2, --steps=150, --save_freq=50, --batch_size=2, --num_workers=0,
                  --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: autotraces-point-without-cot # 150 steps x batch 2, no stage 1 (Fig. 4)
+    horizons: [5, 8, 10]               # the trained horizons (Fig. 4)
     train_args: [--policy.type=autotraces, --policy.backbone=smollm2, --policy.video_frames=4,
                  --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
                  --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
@@ -45,6 +46,7 @@ methods:
                  --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
   - name: autotraces-fixed             # one pass, fixed length (Fig. 5), stage 1 + 150 x 2
+    horizons: [5, 8, 10]               # the trained horizons (Fig. 5)
     train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.trajectory_mode=fixed,
                  --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
                  --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
@@ -61,10 +63,10 @@ methods:
     train_args: [--policy.type=act, --policy.pretrained_backbone_weights=null, --policy.chunk_size=20,
                  --policy.n_action_steps=20, --steps=400, --save_freq=400, --batch_size=8, --num_workers=0,
                  --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
-  - name: diffusion                    # 400 steps x batch 8
+  - name: diffusion                    # 200 steps x batch 8 (~5.5 s a step on 2 cores: 400 would take 37 min)
     train_args: [--policy.type=diffusion, --policy.horizon=24, --policy.n_action_steps=20, --policy.n_obs_steps=2,
                  "--policy.crop_shape=[112,144]", --policy.pretrained_backbone_weights=null,
-                 --policy.use_group_norm=true, --steps=400, --save_freq=400, --batch_size=8, --num_workers=0,
+                 --policy.use_group_norm=true, --steps=200, --save_freq=100, --batch_size=8, --num_workers=0,
                  --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
