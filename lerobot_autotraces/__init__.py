@@ -4,7 +4,13 @@ The policy classes load on first use, so the world and converter workers that im
 sub-modules do not pay for torch and transformers at start-up.
 """
 
+import warnings
 from importlib import import_module
+
+# PEFT 0.22 warns at import that transformers < 5.6 is deprecated; LeRobot 0.6.1 pins transformers 5.5, so
+# the warning asks for nothing a user can do and would open every command's output.
+PEFT_TRANSFORMERS_WARNING = r"Support for Transformers < 5\.6 is deprecated"
+warnings.filterwarnings("ignore", message=PEFT_TRANSFORMERS_WARNING, category=FutureWarning)
 
 _EXPORTS = {
     "AutoTracesConfig": ".configuration_autotraces",
