@@ -18,23 +18,15 @@ def _run(tool: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run([str(BIN / tool), *args], capture_output=True, text=True, env=env, timeout=600)
 
 
-@pytest.fixture(scope="module")
-def act_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("act")
+def _train(dataset_root: Path, out: Path, *policy_args: str) -> Path:
+    """Two steps of stock lerobot-train on the sample dataset; the last checkpoint's pretrained_model."""
     train = _run(
         "lerobot-train",
-        "--policy.type=act",
-        "--policy.pretrained_backbone_weights=null",
-        "--policy.chunk_size=10",
-        "--policy.n_action_steps=10",
-        "--policy.dim_model=64",
-        "--policy.n_encoder_layers=1",
-        "--policy.n_decoder_layers=1",
-        "--policy.dim_feedforward=128",
+        *policy_args,
         "--policy.device=cpu",
         "--policy.push_to_hub=false",
         "--dataset.repo_id=local/sample",
-        f"--dataset.root={sample_dataset_root}",
+        f"--dataset.root={dataset_root}",
         "--num_workers=0",
         "--batch_size=2",
         "--steps=2",
@@ -43,6 +35,22 @@ def act_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
     )
     assert train.returncode == 0, train.stderr[-3000:]
     return out / "train" / "checkpoints" / "last" / "pretrained_model"
+
+
+@pytest.fixture(scope="module")
+def act_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
+    return _train(
+        sample_dataset_root,
+        tmp_path_factory.mktemp("act"),
+        "--policy.type=act",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.chunk_size=10",
+        "--policy.n_action_steps=10",
+        "--policy.dim_model=64",
+        "--policy.n_encoder_layers=1",
+        "--policy.n_decoder_layers=1",
+        "--policy.dim_feedforward=128",
+    )
 
 
 def _eval(checkpoint: Path, out: Path, *args: str) -> subprocess.CompletedProcess:
@@ -78,27 +86,16 @@ def test_lerobot_eval_names_the_inputs_the_environment_lacks(act_checkpoint, tmp
 
 @pytest.fixture(scope="module")
 def autotraces_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("autotraces")
-    train = _run(
-        "lerobot-train",
+    return _train(
+        sample_dataset_root,
+        tmp_path_factory.mktemp("autotraces"),
         "--policy.type=autotraces",
         "--policy.backbone=tiny",
         "--policy.video_frames=2",
         "--policy.max_horizon=8",
         "--policy.train_horizon_range=[2,4]",
         "--policy.inference_horizon=4",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        "--dataset.repo_id=local/sample",
-        f"--dataset.root={sample_dataset_root}",
-        "--num_workers=0",
-        "--batch_size=2",
-        "--steps=2",
-        "--save_freq=2",
-        f"--output_dir={out / 'train'}",
     )
-    assert train.returncode == 0, train.stderr[-3000:]
-    return out / "train" / "checkpoints" / "last" / "pretrained_model"
 
 
 def test_lerobot_eval_runs_autotraces_live_in_the_environment(autotraces_checkpoint, tmp_path):
