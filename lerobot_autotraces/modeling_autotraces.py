@@ -261,15 +261,15 @@ class AutoTracesPolicy(PreTrainedPolicy):
             point_loss = zero
         cfg = self.config
         loss = cfg.text_loss_weight * text_loss + cfg.point_loss_weight * point_loss
+        info = {"text_loss": float(text_loss.detach()), "point_loss": float(point_loss.detach())}
         if not bool(torch.isfinite(loss.detach())):
             frames = batch.get(INDEX_KEY)
             raise FloatingPointError(
-                f"The loss is non-finite (text {float(text_loss):.4g}, point {float(point_loss):.4g}) on "
+                f"The loss is non-finite (text {info['text_loss']:.4g}, point {info['point_loss']:.4g}) on "
                 f"dataset frames {frames.tolist() if frames is not None else '?'} with finite inputs: the "
                 "weights or the learning rate diverged. Stopped before the optimizer applies it; lower "
                 "--policy.optimizer_lr or resume from an earlier checkpoint."
             )
-        info = {"text_loss": float(text_loss.detach()), "point_loss": float(point_loss.detach())}
         if reduction == "none":
             return cfg.text_loss_weight * per_sample_ce + cfg.point_loss_weight * per_sample_l1, info
         return loss, info

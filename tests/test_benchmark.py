@@ -135,7 +135,8 @@ def test_a_killed_training_is_resumed_not_published(sample_dataset_root, tmp_pat
     env = dict(os.environ, HF_HUB_OFFLINE="1")
     process = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
-        _wait_for(run_dir / "checkpoints" / "000002" / "training_state" / "training_step.json", process)
+        # `last` is linked only after the checkpoint is complete: waiting on it avoids killing in between.
+        _wait_for(run_dir / "checkpoints" / "last" / "training_state" / "training_step.json", process)
     finally:
         process.send_signal(signal.SIGKILL)
         process.wait()
