@@ -14,24 +14,44 @@ from torch import Tensor
 CONFIG_FILE = "config.json"
 
 
-def _config_file(pretrained_name_or_path: str | Path, revision: str | None, local_files_only: bool) -> Path:
+def checkpoint_file(
+    pretrained_name_or_path: str | Path,
+    filename: str,
+    revision: str | None = None,
+    local_files_only: bool = False,
+) -> Path:
+    """One file of a checkpoint that is a local directory or a Hub repository."""
     path = Path(pretrained_name_or_path)
     if path.is_dir():
-        return path / CONFIG_FILE
+        return path / filename
     try:
         return Path(
             hf_hub_download(
                 str(pretrained_name_or_path),
-                CONFIG_FILE,
+                filename,
                 revision=revision,
                 local_files_only=local_files_only,
             )
         )
     except (HfHubHTTPError, OSError, ValueError) as err:
         raise FileNotFoundError(
-            f"autotraces: no {CONFIG_FILE} in checkpoint {str(pretrained_name_or_path)!r} (not a local "
+            f"autotraces: no {filename} in checkpoint {str(pretrained_name_or_path)!r} (not a local "
             f"directory, and the Hub gave: {type(err).__name__}: {err})"
         ) from err
+
+
+def read_checkpoint_config(
+    pretrained_name_or_path: str | Path, revision: str | None = None, local_files_only: bool = False
+) -> tuple[Path, dict]:
+    """The checkpoint's config.json as plain JSON (never as code), and where it was read."""
+    file = checkpoint_file(pretrained_name_or_path, CONFIG_FILE, revision, local_files_only)
+    try:
+        config = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+        raise ValueError(f"autotraces: cannot read checkpoint config {file}: {err}") from err
+    if not isinstance(config, dict):
+        raise ValueError(f"autotraces: checkpoint config {file} is not a JSON object")
+    return file, config
 
 
 def refuse_checkpoint_remote_code(
@@ -43,13 +63,7 @@ def refuse_checkpoint_remote_code(
     (`--policy.trust_remote_code=true`, `autotraces-eval --trust_remote_code=true`), and AutoTraces never
     writes the flag into a checkpoint, so a file that sets it was made or edited by hand.
     """
-    file = _config_file(pretrained_name_or_path, revision, local_files_only)
-    try:
-        config = json.loads(file.read_text())
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
-        raise ValueError(f"autotraces: cannot read checkpoint config {file}: {err}") from err
-    if not isinstance(config, dict):
-        raise ValueError(f"autotraces: checkpoint config {file} is not a JSON object")
+    file, config = read_checkpoint_config(pretrained_name_or_path, revision, local_files_only)
     if config.get("trust_remote_code") is True:
         backbone = config.get("backbone")
         raise PermissionError(

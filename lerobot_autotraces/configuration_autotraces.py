@@ -33,6 +33,10 @@ class AutoTracesConfig(PreTrainedConfig):
     trust_remote_code: bool = False
     # Training stage: 1 = chain-of-thought rationale text, 2 = trajectory.
     stage: int = 2
+    # Checkpoint (directory or hub id) whose weights start a fresh run, e.g. stage 1's; unlike
+    # --policy.path, this run's own settings build its prompts. Its modules must match (backbone, LoRA,
+    # point encoder and head). A policy loaded from a checkpoint keeps that checkpoint's weights instead.
+    init_checkpoint: str | None = None
     # How trajectories are written: `point` tokens (AutoTraces), `text` coordinates (LLaVA-Video
     # baseline) or `fixed` one-pass placeholders (UrbanGPT-style ablation).
     trajectory_mode: str = "point"

@@ -12,7 +12,12 @@ from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from .backbones import load_backbone
-from .checkpoint_files import load_weights, refuse_checkpoint_remote_code
+from .checkpoint_files import (
+    checkpoint_file,
+    load_weights,
+    read_checkpoint_config,
+    refuse_checkpoint_remote_code,
+)
 from .configuration_autotraces import STATE_KEY, AutoTracesConfig
 from .dataset_contract import apply_dataset_metadata
 from .frame_buffer import FrameBuffer
@@ -26,6 +31,7 @@ from .processor_autotraces import (
     RATIONALE_PREFIX,
     RATIONALE_QUESTION_PREFIX,
     TRAJECTORY_PREFIX,
+    check_prompt_settings,
 )
 from .prompt import IGNORE_INDEX
 from .rationale import set_training_dataset_root
@@ -36,6 +42,23 @@ logger = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "model.safetensors"
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
+# Settings that decide which weights exist and what they mean: an init_checkpoint must share them.
+MODULE_SETTINGS = (
+    "backbone",
+    "backbone_revision",
+    "lora_r",
+    "lora_alpha",
+    "lora_target_modules",
+    "train_text_head",
+    "point_num_frequencies",
+    "point_max_wavelength",
+    "point_min_wavelength",
+    "point_time_encoding",
+    "point_coordinates",
+    "point_encoder_hidden",
+    "point_head_hidden",
+    "max_horizon",
+)
 
 
 def _quantization_config(config: AutoTracesConfig):
@@ -60,7 +83,14 @@ class AutoTracesPolicy(PreTrainedPolicy):
     config_class = AutoTracesConfig
     name = "autotraces"
 
-    def __init__(self, config: AutoTracesConfig, dataset_stats=None, dataset_meta=None, **kwargs):
+    def __init__(
+        self,
+        config: AutoTracesConfig,
+        dataset_stats=None,
+        dataset_meta=None,
+        start_from_init_checkpoint: bool = True,
+        **kwargs,
+    ):
         super().__init__(config)
         config.validate_features()
         apply_dataset_metadata(config, dataset_meta)
@@ -105,7 +135,25 @@ class AutoTracesPolicy(PreTrainedPolicy):
                 gradient_checkpointing_kwargs={"use_reentrant": False}
             )
             backbone.model.enable_input_require_grads()
+        if config.init_checkpoint and start_from_init_checkpoint:
+            self._start_from(config.init_checkpoint)
         self.reset()
+
+    def _start_from(self, checkpoint: str) -> None:
+        """Another checkpoint's weights (e.g. stage 1's) start this run; they must fit the same modules."""
+        file, saved = read_checkpoint_config(checkpoint)
+        differ = [
+            f"{key}={saved.get(key)!r} (this run: {getattr(self.config, key)!r})"
+            for key in MODULE_SETTINGS
+            if saved.get(key) != getattr(self.config, key)
+        ]
+        if differ:
+            raise ValueError(
+                f"init_checkpoint {checkpoint!r} was trained with other modules: {', '.join(differ)} "
+                f"(from {file}). Pass the same settings, or train without init_checkpoint."
+            )
+        self._load_as_safetensor(self, str(checkpoint_file(checkpoint, WEIGHTS_FILE)), "cpu", strict=False)
+        logger.info("The run starts from the weights of %s.", checkpoint)
 
     def _wrap_with_lora(self, backbone) -> nn.Module:
         """LoRA on the language model only; new token rows and (optionally) the text head train too."""
@@ -139,6 +187,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
     # ----- inputs -------------------------------------------------------------------------------
 
     def _model_inputs(self, batch: dict, prefix: str = TRAJECTORY_PREFIX) -> dict[str, Tensor]:
+        check_prompt_settings(batch, self.config)
         inputs = {k[len(prefix) :]: v for k, v in batch.items() if k.startswith(prefix)}
         if "input_ids" not in inputs:
             if prefix == TRAJECTORY_PREFIX and QUESTION_PREFIX + "input_ids" in batch:
@@ -447,7 +496,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
             revision=kwargs.get("revision"),
             local_files_only=kwargs.get("local_files_only", False),
         )
-        return super().from_pretrained(pretrained_name_or_path, **kwargs)
+        # The checkpoint's own weights replace whatever its init_checkpoint would have loaded.
+        return super().from_pretrained(pretrained_name_or_path, start_from_init_checkpoint=False, **kwargs)
 
     @classmethod
     def _load_as_safetensor(cls, model: "AutoTracesPolicy", model_file: str, map_location: str, strict: bool):

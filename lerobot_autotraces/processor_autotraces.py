@@ -37,6 +37,8 @@ RATIONALE_QUESTION_PREFIX = "autotraces.rationale_question."
 TRAJECTORY_PREFIX = "autotraces.trajectory."
 RATIONALE_PREFIX = "autotraces.rationale."
 INDEX_KEY = "autotraces.index"
+# The prompt step's settings, sent with every batch: the policy refuses prompts its config did not ask for.
+PROMPT_SETTINGS_KEY = "autotraces.prompt_settings"
 RATIONALE_KEY = "autotraces_rationale"
 # Per-sample horizon a caller asks for at inference, passed as batch["info"]["horizon"]
 # (LeRobot keeps `info` through the pipeline but drops unknown top-level keys).
@@ -224,6 +226,7 @@ class AutoTracesPromptStep(ProcessorStep):
         index = data.get("index")
         if isinstance(index, Tensor):
             data[INDEX_KEY] = index.flatten()
+        data[PROMPT_SETTINGS_KEY] = self.get_config()
         new = transition.copy()
         new[TransitionKey.COMPLEMENTARY_DATA] = data
         return new
@@ -262,24 +265,51 @@ class AutoTracesPromptStep(ProcessorStep):
         return features
 
 
+def prompt_settings(config: AutoTracesConfig) -> dict[str, Any]:
+    """The prompt step's settings that a policy with this config expects, as its get_config() writes them."""
+    fps = config.dataset_fps or 1.0
+    return {
+        "backbone": config.backbone,
+        "backbone_revision": config.backbone_revision,
+        "trajectory_mode": config.trajectory_mode,
+        "history_length": config.history_length,
+        "max_horizon": config.max_horizon,
+        "train_horizon_range": list(config.train_horizon_range),
+        "inference_horizon": config.inference_horizon,
+        "video_key": config.video_key,
+        "video_frames": config.video_frames,
+        "video_fps": fps / config.video_frame_stride,
+        "waypoint_spacing_s": 1.0 / fps,
+        "text_decimals": config.text_decimals,
+        "default_task": config.default_task,
+    }
+
+
+def check_prompt_settings(batch: dict[str, Any], config: AutoTracesConfig) -> None:
+    """Refuse a batch whose prompts were built with settings other than the policy's own.
+
+    lerobot-train `--policy.path=CKPT` keeps CKPT's saved preprocessor whatever `--policy.*` changes,
+    so without this a stage-2 run chained from stage 1 with another trajectory mode or horizon range
+    would train and be evaluated on the old prompts.
+    """
+    used = batch.get(PROMPT_SETTINGS_KEY)
+    if used is None:
+        return
+    expected = prompt_settings(config)
+    differ = {k: (used.get(k), v) for k, v in expected.items() if used.get(k) != v}
+    if differ:
+        listed = ", ".join(f"{k}={got!r} (policy: {want!r})" for k, (got, want) in differ.items())
+        raise ValueError(
+            f"The preprocessor built these prompts with {listed}. It was saved with another checkpoint: "
+            "lerobot-train --policy.path=CKPT keeps CKPT's preprocessor. To start from CKPT's weights with "
+            "other settings, train with --policy.type=autotraces --policy.init_checkpoint=CKPT and the "
+            "settings you want; to evaluate, edit the autotraces_prompt step in policy_preprocessor.json."
+        )
+
+
 def make_prompt_step(config: AutoTracesConfig) -> AutoTracesPromptStep:
     """The prompt step a policy with this config expects (the policy shares its tokenizer)."""
-    fps = config.dataset_fps or 1.0
-    return AutoTracesPromptStep(
-        backbone=config.backbone,
-        backbone_revision=config.backbone_revision,
-        trajectory_mode=config.trajectory_mode,
-        history_length=config.history_length,
-        max_horizon=config.max_horizon,
-        train_horizon_range=tuple(config.train_horizon_range),
-        inference_horizon=config.inference_horizon,
-        video_key=config.video_key,
-        video_frames=config.video_frames,
-        video_fps=fps / config.video_frame_stride,
-        waypoint_spacing_s=1.0 / fps,
-        text_decimals=config.text_decimals,
-        default_task=config.default_task,
-    )
+    return AutoTracesPromptStep(**prompt_settings(config))
 
 
 def _dataset_root(config: AutoTracesConfig) -> str | None:

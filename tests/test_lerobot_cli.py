@@ -66,3 +66,34 @@ def test_lerobot_train_runs_and_continues_from_checkpoint(sample_dataset_root, t
     )
     assert second.returncode == 0, second.stderr[-3000:]
     assert (tmp_path / "second" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
+
+
+def test_a_stage_chained_with_another_mode_builds_its_own_prompts(sample_dataset_root, tmp_path):
+    data = ["--dataset.repo_id=local/sample", f"--dataset.root={sample_dataset_root}"]
+    tiny = ["--policy.backbone=tiny", "--policy.video_frames=2"]
+    first = _train(
+        "--policy.type=autotraces", *tiny, *data, f"--output_dir={tmp_path / 'point'}", "--steps=1",
+        "--save_freq=1",
+    )  # fmt: skip
+    assert first.returncode == 0, first.stderr[-3000:]
+    checkpoint = tmp_path / "point" / "checkpoints" / "last" / "pretrained_model"
+
+    # --policy.path keeps the checkpoint's preprocessor: its `point` prompts are refused, by name.
+    kept = _train(
+        f"--policy.path={checkpoint}", "--policy.stage=2", "--policy.trajectory_mode=fixed", *data,
+        f"--output_dir={tmp_path / 'kept'}", "--steps=1", "--save_freq=1",
+    )  # fmt: skip
+    assert kept.returncode != 0
+    assert "trajectory_mode='point' (policy: 'fixed')" in kept.stderr
+
+    chained = _train(
+        "--policy.type=autotraces", "--policy.stage=2", "--policy.trajectory_mode=fixed", *tiny,
+        f"--policy.init_checkpoint={checkpoint}", *data,
+        f"--output_dir={tmp_path / 'fixed'}", "--steps=2", "--save_freq=2",
+    )  # fmt: skip
+    assert chained.returncode == 0, chained.stderr[-3000:]
+    assert f"starts from the weights of {checkpoint}" in chained.stderr
+    saved = tmp_path / "fixed" / "checkpoints" / "last" / "pretrained_model" / "policy_preprocessor.json"
+    steps = json.loads(saved.read_text())["steps"]
+    prompt = next(s for s in steps if s["registry_name"] == "autotraces_prompt")
+    assert prompt["config"]["trajectory_mode"] == "fixed"

@@ -232,8 +232,9 @@ def test_checkpoint_round_trip(point_setup, tmp_path):
     raw = inference_batch(dataset, [4, 12], [3, 6])
     first, second = pre(dict(raw)), reloaded_pre(dict(raw))
     for key in first:
-        if key.startswith("autotraces."):
+        if isinstance(first[key], torch.Tensor) and key.startswith("autotraces."):
             assert torch.equal(first[key], second[key]), key
+    assert first["autotraces.prompt_settings"] == second["autotraces.prompt_settings"]
     a, b = policy.predict_trajectory(first), reloaded.predict_trajectory(second)
     assert torch.allclose(a.waypoints, b.waypoints, atol=1e-6)
 

@@ -33,7 +33,10 @@ methods:
                  --policy.dtype=bfloat16, --policy.load_in_4bit=true, --policy.push_to_hub=false, --batch_size=4,
                  --steps=61300, --save_freq=10000]
   - name: autotraces-fixed
-    train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.trajectory_mode=fixed,
+    # init_checkpoint, not --policy.path: the latter would keep stage 1's `point` prompt step.
+    train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:autotraces-stage1}",
+                 --policy.stage=2, --policy.trajectory_mode=fixed, --policy.backbone=llava-hf/LLaVA-NeXT-Video-7B-hf,
+                 --policy.dtype=bfloat16, --policy.load_in_4bit=true, --policy.push_to_hub=false,
                  --policy.optimizer_lr=2e-4, --batch_size=4, --steps=61300]
   - name: act
     train_args: [--policy.type=act, --policy.chunk_size=20, --policy.n_action_steps=20, --policy.push_to_hub=false,

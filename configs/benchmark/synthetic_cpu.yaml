@@ -3,8 +3,7 @@
 # world (SCAND-style bags) -> autotraces-convert (train / val / test by recording) -> geometric rationales
 # -> stage 1 -> every method through stock lerobot-train -> evaluation on the held-out split and the
 # held-out `office` family (>= 200 samples each) -> claims with paired intervals, learning curves on val.
-# `fixed` (Fig. 5) is left out: chained from stage 1 it keeps stage 1's `point` prompt step and cannot be
-# evaluated. Budgets (steps x batch) are stated per method; the recipe is the demo's, chosen on validation
+# Budgets (steps x batch) are stated per method; the recipe is the demo's, chosen on validation
 # (configs/benchmark/demo_validation.yaml). Horizons 5, 8, 10 are trained; 15 and 20 never are.
 name: synthetic_cpu
 output_dir: outputs/benchmark/synthetic_cpu
@@ -46,6 +45,15 @@ methods:
                  --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
                  --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
+  - name: autotraces-fixed             # one pass, fixed length (Fig. 5), stage 1 + 150 x 2
+    horizons: [5, 8, 10]               # the trained horizons (Fig. 5)
+    # init_checkpoint, not --policy.path: the latter would keep stage 1's `point` prompt step.
+    train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:autotraces-stage1}",
+                 --policy.stage=2, --policy.trajectory_mode=fixed, --policy.backbone=smollm2,
+                 --policy.video_frames=4, --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
+                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
+                 --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
+                 --policy.push_to_hub=false]
   - name: llava-video-text             # 60 steps x batch 2 (a text step costs ~2.5 point steps)
     learning_curve: true
     horizons: [5, 10]                  # ~17 ms per token and trajectory: T = 20 would cost ~40 min alone
@@ -70,6 +78,7 @@ claims:
   - {better: autotraces-point, worse: llava-video-text, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: llava-video-text, metric: IEAcc, source: paper Table 1}
   - {better: autotraces-point, worse: autotraces-point-without-cot, metric: L2, source: paper Fig. 4}
+  - {better: autotraces-point, worse: autotraces-fixed, metric: L2, source: paper Fig. 5}
   - {better: autotraces-point, worse: autotraces-point-coordinates-only, metric: IEAcc, source: countdown}
   - {better: autotraces-point, worse: act, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: diffusion, metric: L2, source: paper Table 1}
