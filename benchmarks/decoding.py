@@ -24,8 +24,9 @@ from lerobot.policies.factory import make_policy, make_pre_post_processors
 from lerobot.utils.collate import lerobot_collate_fn
 
 from lerobot_autotraces import AutoTracesConfig
+from lerobot_autotraces.batch_keys import QUESTION_PREFIX
 from lerobot_autotraces.geometry import compose_actions
-from lerobot_autotraces.processor_autotraces import QUESTION_PREFIX, AutoTracesPromptStep
+from lerobot_autotraces.processor_autotraces import AutoTracesPromptStep
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
 HORIZONS = (5, 10, 15, 20)

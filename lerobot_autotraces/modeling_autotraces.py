@@ -12,6 +12,13 @@ from safetensors.torch import save_file
 from torch import Tensor, nn
 
 from .backbones import load_backbone
+from .batch_keys import (
+    INDEX_KEY,
+    QUESTION_PREFIX,
+    RATIONALE_PREFIX,
+    RATIONALE_QUESTION_PREFIX,
+    TRAJECTORY_PREFIX,
+)
 from .checkpoint_files import (
     checkpoint_file,
     load_weights,
@@ -25,15 +32,8 @@ from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold
 from .geometry import waypoints_to_actions
 from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
-from .processor_autotraces import (
-    INDEX_KEY,
-    QUESTION_PREFIX,
-    RATIONALE_PREFIX,
-    RATIONALE_QUESTION_PREFIX,
-    TRAJECTORY_PREFIX,
-    check_prompt_settings,
-)
 from .prompt import IGNORE_INDEX
+from .prompt_settings import check_prompt_settings
 from .rationale import set_training_dataset_root
 from .text_trajectory import parse_trajectory
 from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer

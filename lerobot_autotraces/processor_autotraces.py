@@ -20,29 +20,25 @@ from lerobot.processor import (
 from torch import Tensor
 
 from .backbones import load_processor
+from .batch_keys import (
+    HORIZON_KEY,
+    INDEX_KEY,
+    PROMPT_SETTINGS_KEY,
+    QUESTION_PREFIX,
+    RATIONALE_KEY,
+    RATIONALE_PREFIX,
+    RATIONALE_QUESTION_PREFIX,
+    TRAJECTORY_PREFIX,
+)
 from .configuration_autotraces import ACTION_KEY, STATE_KEY, AutoTracesConfig
 from .finite_inputs import check_finite
 from .geometry import compose_actions, split_state
 from .prompt import PromptBuilder
+from .prompt_settings import prompt_settings
 from .rationale import batch_rationales, load_rationale_table, training_dataset_root
 from .tokenization import add_trajectory_tokens
 
 logger = logging.getLogger(__name__)
-
-# Model inputs the prompt step adds to the batch. Questions (the prompt alone, where generation starts)
-# are always encoded, so inference never sees an answer whatever keys the batch carries; the teacher-forced
-# examples of stage 2 (trajectory) and stage 1 (rationale) only when the batch holds their answers.
-QUESTION_PREFIX = "autotraces.question."
-RATIONALE_QUESTION_PREFIX = "autotraces.rationale_question."
-TRAJECTORY_PREFIX = "autotraces.trajectory."
-RATIONALE_PREFIX = "autotraces.rationale."
-INDEX_KEY = "autotraces.index"
-# The prompt step's settings, sent with every batch: the policy refuses prompts its config did not ask for.
-PROMPT_SETTINGS_KEY = "autotraces.prompt_settings"
-RATIONALE_KEY = "autotraces_rationale"
-# Per-sample horizon a caller asks for at inference, passed as batch["info"]["horizon"]
-# (LeRobot keeps `info` through the pipeline but drops unknown top-level keys).
-HORIZON_KEY = "horizon"
 
 
 @dataclass
@@ -263,48 +259,6 @@ class AutoTracesPromptStep(ProcessorStep):
         self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
     ) -> dict[PipelineFeatureType, dict[str, PolicyFeature]]:
         return features
-
-
-def prompt_settings(config: AutoTracesConfig) -> dict[str, Any]:
-    """The prompt step's settings that a policy with this config expects, as its get_config() writes them."""
-    fps = config.dataset_fps or 1.0
-    return {
-        "backbone": config.backbone,
-        "backbone_revision": config.backbone_revision,
-        "trajectory_mode": config.trajectory_mode,
-        "history_length": config.history_length,
-        "max_horizon": config.max_horizon,
-        "train_horizon_range": list(config.train_horizon_range),
-        "inference_horizon": config.inference_horizon,
-        "video_key": config.video_key,
-        "video_frames": config.video_frames,
-        "video_fps": fps / config.video_frame_stride,
-        "waypoint_spacing_s": 1.0 / fps,
-        "text_decimals": config.text_decimals,
-        "default_task": config.default_task,
-    }
-
-
-def check_prompt_settings(batch: dict[str, Any], config: AutoTracesConfig) -> None:
-    """Refuse a batch whose prompts were built with settings other than the policy's own.
-
-    lerobot-train `--policy.path=CKPT` keeps CKPT's saved preprocessor whatever `--policy.*` changes,
-    so without this a stage-2 run chained from stage 1 with another trajectory mode or horizon range
-    would train and be evaluated on the old prompts.
-    """
-    used = batch.get(PROMPT_SETTINGS_KEY)
-    if used is None:
-        return
-    expected = prompt_settings(config)
-    differ = {k: (used.get(k), v) for k, v in expected.items() if used.get(k) != v}
-    if differ:
-        listed = ", ".join(f"{k}={got!r} (policy: {want!r})" for k, (got, want) in differ.items())
-        raise ValueError(
-            f"The preprocessor built these prompts with {listed}. It was saved with another checkpoint: "
-            "lerobot-train --policy.path=CKPT keeps CKPT's preprocessor. To start from CKPT's weights with "
-            "other settings, train with --policy.type=autotraces --policy.init_checkpoint=CKPT and the "
-            "settings you want; to evaluate, edit the autotraces_prompt step in policy_preprocessor.json."
-        )
 
 
 def make_prompt_step(config: AutoTracesConfig) -> AutoTracesPromptStep:
