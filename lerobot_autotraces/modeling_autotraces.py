@@ -426,9 +426,9 @@ class AutoTracesPolicy(PreTrainedPolicy):
         longest = int(horizons.max())
         waypoints = points[:, :longest]
         num_tokens = torch.full((len(horizons),), points.shape[1] + 2)
-        return TrajectoryPrediction(
-            waypoints, horizons, torch.ones(len(horizons), dtype=torch.bool), num_tokens
-        )
+        # The answer always holds max_horizon points: it has exactly T (IEAcc) only when T is that long.
+        executed = horizons == points.shape[1]
+        return TrajectoryPrediction(waypoints, horizons, executed, num_tokens)
 
     @torch.no_grad()
     def generate_rationale(self, batch: dict) -> list[str]:

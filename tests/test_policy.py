@@ -274,14 +274,16 @@ def test_ablation_modes_train_and_predict(sample_dataset_root, mode):
         assert info["point_loss"] == 0.0 and info["text_loss"] > 0
     loss.backward()
     policy.eval()
-    prediction = policy.predict_trajectory(pre(inference_batch(dataset, [3, 10], [2, 4])))
-    assert prediction.waypoints.shape == (2, 4, 2)
+    longest = policy.config.max_horizon
+    prediction = policy.predict_trajectory(pre(inference_batch(dataset, [3, 10], [2, longest])))
+    assert prediction.waypoints.shape == (2, longest, 2)
     if mode == "text":
         assert prediction.texts is not None and len(prediction.texts) == 2
         assert not prediction.executed.any()  # an untrained model writes no well-formed list
     else:
-        assert prediction.executed.all()
-        assert prediction.num_tokens.tolist() == [policy.config.max_horizon + 2] * 2
+        # `fixed` always answers max_horizon points: exactly T only when T is max_horizon.
+        assert prediction.executed.tolist() == [False, True]
+        assert prediction.num_tokens.tolist() == [longest + 2] * 2
 
 
 RATIONALE = (
