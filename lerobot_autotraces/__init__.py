@@ -23,5 +23,7 @@ __all__ = list(_EXPORTS)
 
 def __getattr__(name: str):
     if name in _EXPORTS:
+        # A policy is loaded with its saved processors, whose steps must be registered by then.
+        import_module(".processor_autotraces", __name__)
         return getattr(import_module(_EXPORTS[name], __name__), name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

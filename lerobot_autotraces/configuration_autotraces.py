@@ -79,6 +79,9 @@ class AutoTracesConfig(PreTrainedConfig):
     train_text_head: bool = True
     # Recompute activations in backward to save memory.
     gradient_checkpointing: bool = False
+    # Fold the LoRA deltas and new token rows into the weights they adapt while in eval() (train() unfolds
+    # them), so a decode step costs the plain backbone's; float32 backbones only, where unfolding is exact.
+    merge_adapters_at_inference: bool = True
 
     # Sinusoidal frequencies per coordinate in the PointEncoder.
     point_num_frequencies: int = 32

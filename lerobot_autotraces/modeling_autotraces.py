@@ -135,9 +135,28 @@ class AutoTracesPolicy(PreTrainedPolicy):
                 gradient_checkpointing_kwargs={"use_reentrant": False}
             )
             backbone.model.enable_input_require_grads()
+        self._adapters_folded = False
         if config.init_checkpoint and start_from_init_checkpoint:
             self._start_from(config.init_checkpoint)
         self.reset()
+
+    def train(self, mode: bool = True) -> "AutoTracesPolicy":
+        """eval() folds the adapters into the weights for fast inference; train() unfolds them."""
+        super().train(mode)
+        self._fold_adapters(not mode)
+        return self
+
+    def _fold_adapters(self, fold: bool) -> None:
+        """Merge (or unmerge) LoRA and the trainable token rows; a no-op where merging would round."""
+        cfg = self.config
+        foldable = cfg.merge_adapters_at_inference and cfg.dtype == "float32" and not cfg.load_in_4bit
+        if fold == self._adapters_folded or (fold and not foldable):
+            return
+        if fold:
+            self.vlm.merge_adapter()
+        else:
+            self.vlm.unmerge_adapter()
+        self._adapters_folded = fold
 
     def _start_from(self, checkpoint: str) -> None:
         """Another checkpoint's weights (e.g. stage 1's) start this run; they must fit the same modules."""
@@ -478,15 +497,20 @@ class AutoTracesPolicy(PreTrainedPolicy):
         return {k: v.contiguous() for k, v in state.items() if k in trainable}
 
     def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
-        weights = self._weights_to_save() if state_dict is None else state_dict
-        broken = [name for name, value in weights.items() if not bool(torch.isfinite(value.float()).all())]
-        if broken:
-            raise FloatingPointError(
-                f"Refusing to save a checkpoint to {save_directory}: {len(broken)} of {len(weights)} tensors "
-                f"hold NaN or inf ({', '.join(broken[:3])}, ...)."
-            )
-        self.config._save_pretrained(save_directory)
-        save_file(weights, str(Path(save_directory) / WEIGHTS_FILE))
+        folded = self._adapters_folded
+        self._fold_adapters(False)  # a checkpoint holds the unmerged weights, whatever mode saves it
+        try:
+            weights = self._weights_to_save() if state_dict is None else state_dict
+            broken = [k for k, value in weights.items() if not bool(torch.isfinite(value.float()).all())]
+            if broken:
+                raise FloatingPointError(
+                    f"Refusing to save a checkpoint to {save_directory}: {len(broken)} of {len(weights)} "
+                    f"tensors hold NaN or inf ({', '.join(broken[:3])}, ...)."
+                )
+            self.config._save_pretrained(save_directory)
+            save_file(weights, str(Path(save_directory) / WEIGHTS_FILE))
+        finally:
+            self._fold_adapters(folded)
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs) -> "AutoTracesPolicy":
@@ -502,6 +526,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
     @classmethod
     def _load_as_safetensor(cls, model: "AutoTracesPolicy", model_file: str, map_location: str, strict: bool):
         weights = load_weights(model_file)
+        model._fold_adapters(False)  # new adapter weights must not land on weights holding the old ones
         missing, unexpected = model.load_state_dict(weights, strict=False)
         if unexpected:
             raise ValueError(

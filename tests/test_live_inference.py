@@ -134,7 +134,7 @@ from lerobot.datasets.factory import resolve_delta_timestamps
 from lerobot.datasets import LeRobotDatasetMetadata
 from lerobot.processor import PolicyProcessorPipeline
 from safetensors.torch import save_file
-from lerobot_autotraces.modeling_autotraces import AutoTracesPolicy
+from lerobot_autotraces import AutoTracesPolicy
 from tests.policy_helpers import inference_batch
 
 checkpoint, root, out = sys.argv[1:4]
@@ -159,7 +159,7 @@ def test_same_checkpoint_and_input_give_the_same_prediction_in_every_process(
     here = policy.predict_action_chunk(pre(inference_batch(dataset, [2, 9, 15, 30], [HORIZON] * 4)))
     for seed in (0, 1):
         out = tmp_path / f"chunk{seed}.safetensors"
-        subprocess.run(
+        run = subprocess.run(
             [
                 sys.executable,
                 "-c",
@@ -169,8 +169,8 @@ def test_same_checkpoint_and_input_give_the_same_prediction_in_every_process(
                 str(out),
                 str(seed),
             ],
-            check=True,
             capture_output=True,
             cwd=Path(__file__).parents[1],
         )
+        assert run.returncode == 0, run.stderr[-3000:]
         assert torch.allclose(load_file(out)["chunk"], here, atol=1e-6)
