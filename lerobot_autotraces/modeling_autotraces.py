@@ -41,6 +41,8 @@ from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
 logger = logging.getLogger(__name__)
 
 WEIGHTS_FILE = "model.safetensors"
+# Vision features of the live clip (B, frames, n, D), kept frame by frame since `reset()`.
+LIVE_FRAME_FEATURES_KEY = "autotraces.live_frame_features"
 DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 # Settings that decide which weights exist and what they mean: an init_checkpoint must share them.
 MODULE_SETTINGS = (
@@ -215,7 +217,10 @@ class AutoTracesPolicy(PreTrainedPolicy):
                 f"The batch has no '{prefix}*' prompt: run it through the policy's preprocessor "
                 "(make_pre_post_processors / policy_preprocessor.json) first."
             )
-        inputs["pixel_values_videos"] = self._pixel_values(batch[self.config.video_key])
+        if LIVE_FRAME_FEATURES_KEY in batch:
+            inputs["frame_features"] = batch[LIVE_FRAME_FEATURES_KEY]
+        else:
+            inputs["pixel_values_videos"] = self._pixel_values(batch[self.config.video_key])
         return inputs
 
     def _pixel_values(self, video: Tensor) -> Tensor:
@@ -227,16 +232,27 @@ class AutoTracesPolicy(PreTrainedPolicy):
                 ": train on the dataset's delta frames, or send live frames (B, C, H, W) through "
                 "select_action / predict_action_chunk, which keep the past ones."
             )
+        return self._processed(video)
+
+    def _processed(self, video: Tensor) -> Tensor:
+        """The backbone's video processor on (B, F, C, H, W) frames in [0, 1] (each frame resized alone)."""
         clips = list(video.clamp(0, 1).mul(255).round().to(torch.uint8).cpu())
         processor = self.backbone.processor.video_processor
         return processor(videos=clips, return_tensors="pt")["pixel_values_videos"]
 
     def _with_clip(self, batch: dict) -> dict:
-        """A live batch's current frame joins the frame buffer and is replaced by the clip ending at it."""
+        """A live batch's frame is embedded once; the features of the clip ending at it join the batch.
+
+        The buffer keeps each past frame's vision features, not its pixels, so no re-plan runs the vision
+        tower on a frame it has seen.
+        """
         video = batch[self.config.video_key]
-        if video.dim() != 4:
+        if video.dim() != 4 or LIVE_FRAME_FEATURES_KEY in batch:
             return batch
-        return {**batch, self.config.video_key: self._frames.push(video)}
+        with torch.no_grad():
+            pixels = self._processed(video[:, None]).to(self.device, DTYPES[self.config.dtype])
+            features = self.backbone.frame_embeds(pixels)[:, 0]
+        return {**batch, LIVE_FRAME_FEATURES_KEY: self._frames.push(features)}
 
     def _rationale_inputs(self, batch: dict) -> dict[str, Tensor]:
         """Stage-1 inputs; a sample without rationale is an error unless skip_missing_rationale."""
@@ -274,8 +290,11 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if self.config.trajectory_mode == "fixed" and bool(placeholders.any()):
             embeds = torch.where(placeholders[..., None], self.point_query.to(embeds.dtype), embeds)
         video_mask = input_ids == self.backbone.video_token_id
-        pixels = inputs["pixel_values_videos"].to(self.device, embeds.dtype)
-        features = self.backbone.video_embeds(pixels).to(embeds.dtype)
+        if "frame_features" in inputs:
+            features = self.backbone.clip_embeds(inputs["frame_features"]).to(embeds.dtype)
+        else:
+            pixels = inputs["pixel_values_videos"].to(self.device, embeds.dtype)
+            features = self.backbone.video_embeds(pixels).to(embeds.dtype)
         if features.shape[1] != int(video_mask[0].sum()):
             raise ValueError(
                 f"The prompt holds {int(video_mask[0].sum())} video placeholders but the vision tower gave "

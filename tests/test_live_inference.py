@@ -98,6 +98,23 @@ def test_episode_fed_frame_by_frame_matches_the_dataset_sample(trained, sample_d
         assert torch.allclose(chunk[:, 0], action, atol=1e-6), t
 
 
+def test_a_live_loop_runs_the_vision_tower_once_per_frame(trained, monkeypatch):
+    policy, pre, dataset = trained
+    embedded = []
+    frame_embeds = policy.backbone.frame_embeds
+
+    def counted(pixels):
+        embedded.append(pixels.shape[1])
+        return frame_embeds(pixels)
+
+    monkeypatch.setattr(policy.backbone, "frame_embeds", counted)
+    policy.reset()
+    steps = 2 * policy.config.video_frames
+    for index in range(steps):  # re-plans at every step, each on a clip of video_frames frames
+        policy.select_action(pre(_live(raw_batch(dataset, [index]))))
+    assert sum(embedded) == steps
+
+
 def test_n_action_steps_replans_after_that_many_motions(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, n_action_steps=2)
     policy.eval()

@@ -81,18 +81,34 @@ class Backbone:
     def embed(self, input_ids: torch.LongTensor) -> torch.Tensor:
         return self.model.get_input_embeddings()(input_ids)
 
-    def video_embeds(self, pixel_values_videos: torch.Tensor) -> torch.Tensor:
-        """(B, frames, C, H, W) -> (B, video_tokens(frames), D): projected, pooled, in sequence order."""
+    def frame_embeds(self, pixel_values_videos: torch.Tensor) -> torch.Tensor:
+        """(B, frames, C, H, W) -> (B, frames, tokens_per_frame, D): each frame projected and pooled alone.
+
+        Frames never mix before the language model, so a live loop embeds each new frame once and
+        reuses its features in every later clip that holds it (`clip_embeds`).
+        """
         config = self.model.config
+        batch, frames = pixel_values_videos.shape[:2]
         features = self.model.get_video_features(
             pixel_values_videos,
             vision_feature_layer=config.vision_feature_layer,
             vision_feature_select_strategy=config.vision_feature_select_strategy,
         ).pooler_output
-        if self.model_type == "llava_onevision":  # already (B, frames * n, D)
+        if self.model_type == "llava_onevision":  # (B, frames * n, D)
+            return features.reshape(batch, frames, self.tokens_per_frame, -1)
+        return torch.stack(features)  # per clip (frames, n, D)
+
+    def clip_embeds(self, frame_features: torch.Tensor) -> torch.Tensor:
+        """(B, frames, n, D) per-frame features -> (B, video_tokens(frames), D) in sequence order."""
+        features = frame_features.flatten(1, 2)
+        if self.model_type == "llava_onevision":  # OneVision ends a clip with image_newline
             newline = self.model.model.image_newline.to(features).expand(features.shape[0], 1, -1)
-            return torch.cat((features, newline), dim=1)
-        return torch.stack(features).flatten(1, 2)  # per-clip (frames, n, D)
+            features = torch.cat((features, newline), dim=1)
+        return features
+
+    def video_embeds(self, pixel_values_videos: torch.Tensor) -> torch.Tensor:
+        """(B, frames, C, H, W) -> (B, video_tokens(frames), D): projected, pooled, in sequence order."""
+        return self.clip_embeds(self.frame_embeds(pixel_values_videos))
 
     def decode(
         self,
