@@ -38,3 +38,21 @@ def test_training_step_benchmark_pairs_both_steps(tmp_path):
     result = json.loads(out.read_text())
     assert len(result["autotraces_steps_s"]) == len(result["plain_backbone_steps_s"]) == 2
     assert result["sequence_length"] > 0 and result["autotraces_step_s"] > 0
+
+
+def test_replan_latency_benchmark_splits_each_replan(tmp_path):
+    out = tmp_path / "replan_latency.json"
+    _run("replan_latency.py", "--steps=3", "--warmup=1", "--video_frames=3", f"--output={out}")
+    result = json.loads(out.read_text())
+    assert set(result["variants"]) == {
+        "live, merged",
+        "live, unmerged",
+        "recomputed, merged",
+        "recomputed, unmerged",
+    }
+    for variant in result["variants"].values():
+        assert len(variant["per_replan_s"]) == 3
+        assert variant["executed_share"] == 1.0  # every forced answer is the well-formed one
+        parts = sum(variant[p]["p50"] for p in ("preprocess", "vision", "prefill", "decode"))
+        assert variant["vision"]["p50"] > 0 and variant["prefill"]["p50"] > 0 and parts > 0
+    assert result["peak_rss_mib"] > 0
