@@ -57,6 +57,13 @@ def test_a_closed_loop_section_naming_an_untrained_method_is_refused():
         check_closed_loop_spec(spec, ["autotraces-point"])
     with pytest.raises(ValueError, match="teleport"):
         check_closed_loop_spec(ClosedLoopSpec(references=["teleport"]), ["autotraces-point"])
+    with pytest.raises(ValueError, match="runs nothing"):
+        check_closed_loop_spec(ClosedLoopSpec(methods=[], references=[]), ["autotraces-point"])
+    # [] runs the references alone: a trained method is then no run to compare with.
+    trained = ["autotraces-point"]
+    check_closed_loop_spec(ClosedLoopSpec(methods=[], compare_to="expert"), trained)
+    with pytest.raises(ValueError, match="compare_to='autotraces-point'"):
+        check_closed_loop_spec(ClosedLoopSpec(methods=[], compare_to="autotraces-point"), trained)
 
 
 def test_the_7b_recipes_train_in_4_bits_as_the_paper():

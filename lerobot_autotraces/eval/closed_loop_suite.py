@@ -39,9 +39,9 @@ class ClosedLoopSpec:
     n_action_steps: int | None = None
     # References that need no training, run beside the suite's methods.
     references: list[str] = field(default_factory=lambda: ["expert", "straight_to_goal", "constant_velocity"])
-    # The suite's methods to run (None = every evaluated method with a checkpoint).
+    # The suite's methods to run (None = every evaluated method with a checkpoint; [] = references only).
     methods: list[str] | None = None
-    # Method every other is compared with (paired over episodes); None = the first method.
+    # Method every other is compared with (paired over episodes); None = the first run.
     compare_to: str | None = None
 
 
@@ -55,17 +55,24 @@ def check_closed_loop_spec(spec: ClosedLoopSpec, trained: list[str]) -> None:
     bad = sorted(set(spec.references) - set(REFERENCES))
     if bad:
         raise ValueError(f"closed_loop.references {bad} are unknown; choose from {REFERENCES}.")
-    runs = [*(spec.methods or trained), *spec.references]
+    runs = [*(trained if spec.methods is None else spec.methods), *spec.references]
+    if not runs:
+        raise ValueError("closed_loop runs nothing: name methods or references.")
     if spec.compare_to is not None and spec.compare_to not in runs:
         raise ValueError(f"closed_loop.compare_to={spec.compare_to!r} is not one of the runs {runs}.")
 
 
 def run_closed_loop(spec: ClosedLoopSpec, checkpoints: dict[str, Path | None], out: Path, cfg) -> dict:
     """Run each method's episodes (resumable), then the paired comparisons; write OUT/closed_loop.md."""
-    names = spec.methods or [name for name, path in checkpoints.items() if path is not None]
+    if spec.methods is None:
+        names = [name for name, path in checkpoints.items() if path is not None]
+    else:
+        names = spec.methods
     drivers = {name: (str(checkpoints[name]), None) for name in names}
     drivers.update({name: (None, name) for name in spec.references})
-    reference = spec.compare_to or names[0]
+    if not drivers:
+        raise ValueError("closed_loop runs nothing: name methods or references.")
+    reference = spec.compare_to or next(iter(drivers))
     results = {}
     for name in [reference, *[n for n in drivers if n != reference]]:
         path, baseline = drivers[name]
