@@ -6,6 +6,7 @@ from pathlib import Path
 
 import torch
 import torch.nn.functional as F
+from huggingface_hub import ModelCard
 from lerobot.policies.pretrained import PreTrainedPolicy
 from peft import LoraConfig, get_peft_model
 from safetensors.torch import save_file
@@ -30,6 +31,7 @@ from .dataset_contract import apply_dataset_metadata
 from .frame_buffer import FrameBuffer
 from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold_last, point_answer_executed
 from .geometry import waypoints_to_actions
+from .model_card import autotraces_model_card
 from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
 from .prompt import IGNORE_INDEX
@@ -530,6 +532,20 @@ class AutoTracesPolicy(PreTrainedPolicy):
             save_file(weights, str(Path(save_directory) / WEIGHTS_FILE))
         finally:
             self._fold_adapters(folded)
+
+    def generate_model_card(
+        self, dataset_repo_id: str, model_type: str, license: str | None, tags: list[str] | None, cfg=None,
+        dataset_meta=None,
+    ) -> ModelCard:  # fmt: skip
+        """AutoTraces' own card for `push_model_to_hub` (LeRobot's generic one knows nothing of the model)."""
+        return autotraces_model_card(
+            self.config,
+            repo_id=self.config.repo_id,
+            dataset_repo_id=dataset_repo_id,
+            output_dir=getattr(cfg, "output_dir", None),
+            steps=getattr(cfg, "steps", None),
+            batch_size=getattr(cfg, "batch_size", None),
+        )
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs) -> "AutoTracesPolicy":
