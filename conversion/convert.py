@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from . import output
 from .errors import ConversionError
+from .hub_push import push_splits
 from .merge import finish_split
 from .recording import Recording
 from .report import build_report, write_report
@@ -37,7 +38,7 @@ logger = logging.getLogger(__name__)
 
 ON_ERROR = ("skip", "fail")
 # Options that say where and how fast a run went, not what the data are (left out of navigation.json).
-_MACHINE_SETTINGS = ("raw_dir", "output_dir", "workers", "overwrite")
+_MACHINE_SETTINGS = ("raw_dir", "output_dir", "workers", "overwrite", "push_to_hub", "private")
 
 
 @dataclass
@@ -84,12 +85,20 @@ class ConvertConfig:
     overwrite: bool = False
     # Task text stored with every frame (LeRobot requires one).
     task: str = "Navigate to the goal."
+    # Push each written split to the Hub as dataset <repo_id>_<split> (needs --repo_id=<user>/<name>).
+    push_to_hub: bool = False
+    # Create the pushed repositories as private.
+    private: bool = False
 
     def __post_init__(self) -> None:
         self.raw_dir, self.output_dir = Path(self.raw_dir), Path(self.output_dir)
         self.split_file = None if self.split_file is None else Path(self.split_file)
         if self.source not in SOURCES:
             raise ConversionError(f"--source must be one of {', '.join(SOURCES)}, not {self.source!r}")
+        if self.push_to_hub and (self.repo_id is None or self.repo_id.startswith("local/")):
+            raise ConversionError(
+                "--push_to_hub=true needs --repo_id=<user>/<name> (the splits are pushed as it)"
+            )
         if self.on_error not in ON_ERROR:
             raise ConversionError(f"--on_error must be skip or fail, not {self.on_error!r}")
         if not (self.fps > 0 and float(self.fps).is_integer()):
@@ -357,6 +366,9 @@ def main(args: list[str] | None = None) -> None:
         report["frames_per_second"],
         cfg.output_dir / output.REPORT_FILE,
     )
+    if cfg.push_to_hub:
+        for repo_id in push_splits(cfg.output_dir, report, cfg.private):
+            logger.info("Pushed https://huggingface.co/datasets/%s", repo_id)
 
 
 if __name__ == "__main__":

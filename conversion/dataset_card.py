@@ -63,16 +63,21 @@ Conversion settings:
 """
 
 
-def write_dataset_card(root: Path, repo_id: str, navigation: dict[str, Any], counts: dict[str, int]) -> None:
-    """Write root/README.md (LeRobot's card template, tagged for navigation)."""
+def card_fields(navigation: dict[str, Any], counts: dict[str, int]) -> dict[str, Any]:
+    """What AutoTraces adds to LeRobot's dataset card (also passed to LeRobot's push, which rewrites it)."""
     source, split = navigation["source"], navigation["split"]
     info = SOURCE_INFO.get(source, {})
+    return {
+        "tags": ["navigation", "autotraces", source, split],
+        "dataset_description": _description(source, split, navigation, counts),
+        "url": info.get("url"),
+        "paper": info.get("paper"),
+    }
+
+
+def write_dataset_card(root: Path, repo_id: str, navigation: dict[str, Any], counts: dict[str, int]) -> None:
+    """Write root/README.md (LeRobot's card template, tagged for navigation)."""
     card = create_lerobot_dataset_card(
-        tags=["navigation", "autotraces", source, split],
-        dataset_info=load_info(root),
-        dataset_description=_description(source, split, navigation, counts),
-        url=info.get("url"),
-        paper=info.get("paper"),
-        repo_id=repo_id,
+        dataset_info=load_info(root), repo_id=repo_id, **card_fields(navigation, counts)
     )
     card.save(root / "README.md")

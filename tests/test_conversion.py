@@ -514,3 +514,37 @@ def test_lerobot_train_act_on_a_converted_video_dataset(tmp_path):
         timeout=600,
     )
     assert result.returncode == 0, result.stderr[-3000:]
+
+
+def test_push_to_hub_pushes_each_split_with_lerobots_push_and_the_autotraces_card(tmp_path, monkeypatch):
+    """The network boundary is replaced: the Hub API calls record the commits they would make."""
+    import huggingface_hub
+    import huggingface_hub.repocard
+
+    uploads, cards = {}, {}
+
+    def upload_folder(self, *, repo_id, folder_path, **kwargs):
+        uploads[repo_id] = sorted(p.relative_to(folder_path).as_posix() for p in Path(folder_path).rglob("*"))
+
+    def upload_file(*, path_or_fileobj, path_in_repo, repo_id, **kwargs):
+        cards[repo_id] = Path(path_or_fileobj).read_text()
+
+    monkeypatch.setattr(huggingface_hub.HfApi, "create_repo", lambda self, repo_id, **kw: repo_id)
+    monkeypatch.setattr(huggingface_hub.HfApi, "upload_folder", upload_folder)
+    monkeypatch.setattr(huggingface_hub.HfApi, "create_tag", lambda self, *a, **kw: None)
+    monkeypatch.setattr(huggingface_hub.HfApi, "delete_tag", lambda self, *a, **kw: None)
+    monkeypatch.setattr(huggingface_hub.repocard, "upload_file", upload_file)
+    monkeypatch.setattr(huggingface_hub.repocard.RepoCard, "validate", lambda self, **kw: None)  # a Hub call
+    t = np.arange(0.0, 12.0, 0.25)
+    images = [np.full((48, 64, 3), 100, np.uint8)] * len(t)
+    for i in range(2):
+        write_gnm_folder(tmp_path / "raw" / f"walk{i}", line(t)[:, :2], line(t)[:, 2], images)
+    args = ["--source=gnm", f"--raw_dir={tmp_path / 'raw'}", f"--output_dir={tmp_path / 'out'}"]
+    with pytest.raises(SystemExit, match="needs --repo_id"):
+        main([*args, "--push_to_hub=true"])
+    main([*args, "--push_to_hub=true", "--repo_id=someone/walks", "--test_fraction=0.5", "--val_fraction=0"])
+    assert set(uploads) == {"someone/walks_train", "someone/walks_test"}
+    assert "meta/navigation.json" in uploads["someone/walks_train"]
+    assert "AutoTraces navigation contract" in cards["someone/walks_test"]
+    test_card = cards["someone/walks_test"]
+    assert "- navigation" in test_card and "The **test** split" in test_card
