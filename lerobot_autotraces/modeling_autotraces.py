@@ -133,6 +133,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         # Input embedding of the `fixed` mode's placeholders (one learned query, UrbanGPT-style).
         self.point_query = nn.Parameter(torch.zeros(hidden))
         self.point_query.requires_grad_(config.trajectory_mode == "fixed")
+        self._freeze_what_this_stage_never_uses()
         self._frames = FrameBuffer(config.video_frames, config.video_frame_stride)
         if config.gradient_checkpointing:
             backbone.model.gradient_checkpointing_enable(
@@ -177,6 +178,17 @@ class AutoTracesPolicy(PreTrainedPolicy):
             )
         self._load_as_safetensor(self, str(checkpoint_file(checkpoint, WEIGHTS_FILE)), "cpu", strict=False)
         logger.info("The run starts from the weights of %s.", checkpoint)
+
+    def _freeze_what_this_stage_never_uses(self) -> None:
+        """No gradient ever reaches these here: frozen, they get no optimizer state and no DDP bucket."""
+        cfg = self.config
+        points_fed = cfg.trajectory_mode != "text"  # history and goal are `<point>` inputs
+        self.point_encoder.requires_grad_(points_fed)
+        self.point_head.requires_grad_(points_fed and cfg.stage == 2)
+        if cfg.stage == 2 and cfg.trajectory_mode == "fixed":  # no answer tokens: nothing for the text head
+            for name, param in self.vlm.named_parameters():
+                if ".lm_head." in name:
+                    param.requires_grad_(False)
 
     def _wrap_with_lora(self, backbone) -> nn.Module:
         """LoRA on the language model only; new token rows and (optionally) the text head train too."""
@@ -514,8 +526,9 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if not self.backbone.weights_reproducible:
             return {k: v.contiguous() for k, v in state.items()}
         trainable = {name for name, p in self.named_parameters() if p.requires_grad}
-        trainable |= {"point_query", "point_coordinates.scale"}
-        return {k: v.contiguous() for k, v in state.items() if k in trainable}
+        # The policy's own modules are saved frozen or not: a later stage trains what this one left.
+        own = ("point_encoder.", "point_head.", "point_query", "point_coordinates.")
+        return {k: v.contiguous() for k, v in state.items() if k in trainable or k.startswith(own)}
 
     def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
         folded = self._adapters_folded

@@ -61,7 +61,10 @@ def test_tiny_layout(tiny):
     assert tiny.language_model is tiny.model.model.language_model
     vision = {id(p) for p in tiny.vision_parameters}
     assert vision.isdisjoint(id(p) for p in tiny.language_model.parameters())
-    assert id(tiny.model.model.image_newline) in vision
+    assert id(tiny.model.model.image_newline) not in vision  # LLaVA-NeXT-Video uses it for images only
+    # vision_feature_layer = -2: the last tower layer shapes nothing the LLM sees.
+    last = tiny.model.model.vision_tower.vision_model.encoder.layers[-1]
+    assert vision.isdisjoint(id(p) for p in last.parameters())
     assert load_backbone("tiny", dtype=torch.bfloat16).model.dtype == torch.bfloat16
 
 

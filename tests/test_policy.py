@@ -291,6 +291,24 @@ RATIONALE = (
 )
 
 
+@pytest.mark.parametrize(
+    ("stage", "mode"), [(1, "point"), (1, "text"), (2, "point"), (2, "text"), (2, "fixed")]
+)
+def test_every_trainable_parameter_gets_a_gradient(sample_dataset_root, stage, mode):
+    """What a stage never uses is frozen, so data-parallel training has no unused parameter to find."""
+    policy, pre, _, dataset = build(sample_dataset_root, stage=stage, trajectory_mode=mode)
+    policy.train()
+    raw = raw_batch(dataset, [3, 10])
+    if stage == 1:
+        raw["language_events"] = [[_cot_row(RATIONALE)], [_cot_row(RATIONALE)]]
+        raw["language_persistent"] = [[], []]
+    loss, _ = policy.forward(pre(raw))
+    loss.backward()
+    missing = [name for name, p in policy.named_parameters() if p.requires_grad and p.grad is None]
+    assert not missing, missing[:5]
+    assert any(p.requires_grad for p in policy.backbone.vision_parameters)  # the tiny tower trains
+
+
 def _cot_row(text):
     return {"role": "assistant", "content": text, "style": "cot", "camera": None, "tool_calls": None}
 

@@ -55,10 +55,29 @@ class Backbone:
 
     @property
     def vision_parameters(self) -> list[nn.Parameter]:
-        """Those of `vision_modules` plus `image_newline`, which sits beside the LLM."""
-        params = [p for module in self.vision_modules for p in module.parameters()]
+        """The vision weights the LLM's input depends on, trained when the vision tower is.
+
+        Those of `vision_modules` and OneVision's `image_newline` (it ends each clip), less the tower
+        layers after `vision_feature_layer` and its pooled-output head, which shape nothing the LLM sees:
+        left trainable they would get no gradient (and stall data-parallel training).
+        """
+        unused = {id(p) for module in self._unused_vision_modules() for p in module.parameters()}
+        params = [p for module in self.vision_modules for p in module.parameters() if id(p) not in unused]
         newline = getattr(self.model.model, "image_newline", None)
-        return params if newline is None else [*params, newline]
+        return [*params, newline] if newline is not None and self.model_type == "llava_onevision" else params
+
+    def _unused_vision_modules(self) -> list[nn.Module]:
+        tower = getattr(self.model.model, "vision_tower", None)
+        vision = getattr(tower, "vision_model", tower)
+        layers = getattr(getattr(vision, "encoder", None), "layers", None)
+        if layers is None:
+            return []
+        chosen = self.model.config.vision_feature_layer
+        chosen = chosen if isinstance(chosen, list | tuple) else [chosen]
+        # hidden_states[k] is the output of the first k layers (k = 0: the embeddings).
+        used = max(k if k >= 0 else len(layers) + 1 + k for k in chosen)
+        heads = [getattr(vision, name) for name in ("post_layernorm", "head") if hasattr(vision, name)]
+        return [*layers[used:], *heads]
 
     @property
     def tokens_per_frame(self) -> int:
