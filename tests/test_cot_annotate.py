@@ -116,6 +116,23 @@ def test_every_sample_ends_done_or_failed_with_its_reason(dataset, monkeypatch, 
     assert KEY not in caplog.text
 
 
+def test_requests_spread_over_servers_and_a_failing_one_is_retried_elsewhere(dataset, monkeypatch, caplog):
+    monkeypatch.setenv(KEY_ENV, KEY)
+    always_500 = [["500"] * 50] * 100
+    with ChatServer(key=KEY) as good, ChatServer(faults=always_500, key=KEY) as failing:
+        report = run(config(dataset, f"{good.url},{failing.url}", episodes=[0], concurrency=4))
+    assert report["done"] == 24 and not report["failed"]
+    assert len(good.requests) == 24 and len(failing.requests) >= 6  # about half went there first
+    assert report["retries"] == len(failing.requests)  # each moved to the other server at once
+
+    # A server that refuses the key is left out; the run goes on with the other one.
+    with ChatServer(key=KEY) as good, ChatServer(key="another-key") as refusing:
+        report = run(config(dataset, f"{refusing.url},{good.url}", episodes=[1], concurrency=2))
+    assert report["done"] == 24 and not report["failed"] and len(refusing.requests) <= 2
+    assert f"HTTP 401 from {refusing.url}" in caplog.text and "leaving that server out" in caplog.text
+    assert KEY not in caplog.text
+
+
 def test_malformed_replies_are_retried_and_the_run_still_reports(dataset, monkeypatch):
     monkeypatch.setenv(KEY_ENV, KEY)
     # Each kind of malformed 200 once (then a valid reply), and two frames that never get one.

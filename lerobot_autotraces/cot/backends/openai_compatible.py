@@ -43,7 +43,8 @@ _EXCERPT = 300
 
 @dataclass
 class OpenAIConfig:
-    # Server URL up to and including /v1 (vLLM: http://localhost:8000/v1).
+    # Server URL up to and including /v1 (vLLM: http://localhost:8000/v1); several, comma-separated, share
+    # the requests, a failed attempt being retried on the next server.
     base_url: str = "http://localhost:8000/v1"
     # Model name as the server knows it (e.g. Qwen/Qwen2.5-VL-7B-Instruct, qwen-vl-max).
     model: str = "Qwen/Qwen2.5-VL-7B-Instruct"
@@ -128,12 +129,21 @@ class OpenAICompatibleBackend:
         headers = {"Accept-Encoding": "identity", "Content-Type": "application/json"}
         if key:
             headers["Authorization"] = f"Bearer {key}"
-        self._client = httpx.AsyncClient(
-            base_url=config.base_url.rstrip("/") + "/",
-            headers=headers,
-            timeout=httpx.Timeout(config.timeout_s),
-            limits=httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency),
-        )
+        self.servers = [url.strip().rstrip("/") for url in config.base_url.split(",") if url.strip()]
+        if not self.servers:
+            raise BackendUnusable("--openai.base_url names no server (one URL, or several comma-separated).")
+        self._clients = {
+            url: httpx.AsyncClient(
+                base_url=url + "/",
+                headers=headers,
+                timeout=httpx.Timeout(config.timeout_s),
+                limits=httpx.Limits(max_connections=concurrency, max_keepalive_connections=concurrency),
+            )
+            for url in self.servers
+        }
+        # Servers that refused every request (bad key, model or URL): left out of the rotation.
+        self._refused: set[str] = set()
+        self._turn = itertools.count()
         # httpx logs the server's status line, httpcore (debug) its headers: either may echo the key.
         for name in ("httpx", "httpcore"):
             logging.getLogger(name).setLevel(logging.WARNING)
@@ -210,11 +220,12 @@ class OpenAICompatibleBackend:
         text, prompt_tokens, completion_tokens = _completion(body)
         return Reply(self._redact(text), prompt_tokens, completion_tokens)
 
-    async def _attempt(self, content: bytes) -> Reply:
+    async def _attempt(self, content: bytes, server: str) -> Reply:
         """One request; raises _Retry for what a later attempt can fix, else the final error."""
         cfg = self.config
         try:
-            async with self._client.stream("POST", "chat/completions", content=content) as response:
+            client = self._clients[server]
+            async with client.stream("POST", "chat/completions", content=content) as response:
                 status = response.status_code
                 if status == 200:
                     return await self._reply(response)
@@ -224,8 +235,12 @@ class OpenAICompatibleBackend:
         except httpx.RequestError as error:
             raise _Retry(f"connection failed ({type(error).__name__})") from None
         if status in _UNUSABLE:
-            where = f"{cfg.base_url} (model {cfg.model!r}, key from ${cfg.api_key_env})"
-            raise BackendUnusable(f"HTTP {status} from {where}: {text}")
+            where = f"{server} (model {cfg.model!r}, key from ${cfg.api_key_env})"
+            self._refused.add(server)
+            if len(self._refused) == len(self.servers):
+                raise BackendUnusable(f"HTTP {status} from {where}: {text}")
+            logger.warning("HTTP %d from %s: %s; leaving that server out.", status, where, text)
+            raise _Retry(f"HTTP {status} from {server}")
         if status == 429 or status >= 500:
             raise _Retry(f"HTTP {status}", response.headers.get("retry-after"))
         raise SampleFailure(f"HTTP {status}: {text}")
@@ -233,10 +248,12 @@ class OpenAICompatibleBackend:
     async def _post(self, content: bytes) -> Reply:
         """The reply; retries what a later attempt can fix, raises what it cannot."""
         cfg = self.config
+        turn = next(self._turn)  # requests take turns over the servers; each retry moves to the next
         for attempt in itertools.count():
+            live = [url for url in self.servers if url not in self._refused]
             try:
                 async with asyncio.timeout(cfg.timeout_s):
-                    return await self._attempt(content)
+                    return await self._attempt(content, live[(turn + attempt) % len(live)])
             except TimeoutError:
                 reason, retry_after = f"no reply within {cfg.timeout_s:g} s", None
             except _Retry as error:
@@ -246,7 +263,8 @@ class OpenAICompatibleBackend:
                 raise SampleFailure(self._redact(f"{reason}; gave up after {tries}"))
             with self._lock:
                 self.retries += 1
-            await asyncio.sleep(self._backoff(attempt, retry_after))
+            if (attempt + 1) % len(live) == 0:  # back off once every server has failed this request
+                await asyncio.sleep(self._backoff(attempt // len(live), retry_after))
 
     def complete(self, prompt: Prompt, follow_up: Sequence[tuple[str, str]] = ()) -> Reply:
         cfg = self.config
@@ -265,7 +283,8 @@ class OpenAICompatibleBackend:
     def close(self) -> None:
         if self._loop.is_closed():
             return
-        asyncio.run_coroutine_threadsafe(self._client.aclose(), self._loop).result()
+        for client in self._clients.values():
+            asyncio.run_coroutine_threadsafe(client.aclose(), self._loop).result()
         self._loop.call_soon_threadsafe(self._loop.stop)
         self._thread.join()
         self._loop.close()
