@@ -65,7 +65,7 @@ def prompt_and_answers(pre, dataset, indices: list[int], horizon: int):
 
 def build(root: str, **overrides):
     """Policy, preprocessor and dataset exactly as lerobot-train makes them."""
-    cfg = AutoTracesConfig(device="cpu", push_to_hub=False, **overrides)
+    cfg = AutoTracesConfig(**{"device": "cpu", "push_to_hub": False, **overrides})
     meta = LeRobotDatasetMetadata("local/bench", root=root)
     policy = make_policy(cfg, ds_meta=meta)
     pre, _ = make_pre_post_processors(cfg, dataset_stats=meta.stats)

@@ -56,3 +56,21 @@ def test_replan_latency_benchmark_splits_each_replan(tmp_path):
         parts = sum(variant[p]["p50"] for p in ("preprocess", "vision", "prefill", "decode"))
         assert variant["vision"]["p50"] > 0 and variant["prefill"]["p50"] > 0 and parts > 0
     assert result["peak_rss_mib"] > 0
+
+
+def test_gpu_check_runs_its_phases_on_a_cpu(tmp_path):
+    """The CUDA check's code on the tiny shape: training, the 4-bit phase's reason, decoding."""
+    out = tmp_path / "gpu_check.json"
+    result = subprocess.run(
+        [sys.executable, str(BENCHMARKS / "gpu_check.py"), "--device=cpu", "--shape=tiny", "--quick=true",
+         f"--work_dir={tmp_path / 'work'}", f"--output={out}"],
+        capture_output=True, text=True, timeout=600, env=dict(os.environ, HF_HUB_OFFLINE="1"),
+    )  # fmt: skip
+    assert result.returncode == 0, result.stderr[-3000:]
+    figures = json.loads(out.read_text())
+    assert figures["train_bf16"]["step_s"] > 0 and len(figures["train_bf16"]["steps_s"]) == 3
+    assert "needs CUDA and bitsandbytes" in figures["train_qlora"]["skipped"]
+    assert set(figures["decoding"]) == {"point_T10", "point_T20", "text_T10"}
+    tokens = {name: phase["tokens"] for name, phase in figures["decoding"].items()}
+    assert tokens["point_T10"] == 13 and tokens["point_T20"] == 23 and tokens["text_T10"] > 23
+    assert (tmp_path / "work" / "backbone_tiny_quick" / "config.json").is_file()
