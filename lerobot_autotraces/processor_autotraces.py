@@ -61,13 +61,17 @@ class AutoTracesRationaleStep(ProcessorStep):
             self.dataset_root = str(Path(self.dataset_root).resolve())
 
     def _lookup_table(self) -> dict[int, str]:
-        """Loaded on first use, from the dataset being trained on in this process when there is one."""
+        """Loaded on first use: from the dataset being trained on in this process when it holds rationales,
+        else from the saved root (a process that built policies on other datasets keeps this step's own)."""
         if self._table is None:
-            root = training_dataset_root() or (Path(self.dataset_root) if self.dataset_root else None)
-            if root is not None and str(root) != self.dataset_root:
-                logger.info("Rationales are read from %s (the dataset being trained on).", root)
-                self.dataset_root = str(root)
-            self._table = load_rationale_table(root, self.style) if root and root.is_dir() else {}
+            trained_on = training_dataset_root()
+            table = load_rationale_table(trained_on, self.style) if trained_on and trained_on.is_dir() else {}
+            if table and str(trained_on) != self.dataset_root:
+                logger.info("Rationales are read from %s (the dataset being trained on).", trained_on)
+                self.dataset_root = str(trained_on)
+            elif not table and self.dataset_root and Path(self.dataset_root).is_dir():
+                table = load_rationale_table(self.dataset_root, self.style)
+            self._table = table
         return self._table
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
