@@ -132,7 +132,6 @@ class AutoTracesPolicy(PreTrainedPolicy):
         )
         # Input embedding of the `fixed` mode's placeholders (one learned query, UrbanGPT-style).
         self.point_query = nn.Parameter(torch.zeros(hidden))
-        self.point_query.requires_grad_(config.trajectory_mode == "fixed")
         self._freeze_what_this_stage_never_uses()
         self._frames = FrameBuffer(config.video_frames, config.video_frame_stride)
         if config.gradient_checkpointing:
@@ -185,6 +184,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         points_fed = cfg.trajectory_mode != "text"  # history and goal are `<point>` inputs
         self.point_encoder.requires_grad_(points_fed)
         self.point_head.requires_grad_(points_fed and cfg.stage == 2)
+        self.point_query.requires_grad_(cfg.trajectory_mode == "fixed")
         if cfg.stage == 2 and cfg.trajectory_mode == "fixed":  # no answer tokens: nothing for the text head
             for name, param in self.vlm.named_parameters():
                 if ".lm_head." in name:

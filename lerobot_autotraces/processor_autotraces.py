@@ -69,8 +69,9 @@ class AutoTracesRationaleStep(ProcessorStep):
             if table and str(trained_on) != self.dataset_root:
                 logger.info("Rationales are read from %s (the dataset being trained on).", trained_on)
                 self.dataset_root = str(trained_on)
-            elif not table and self.dataset_root and Path(self.dataset_root).is_dir():
-                table = load_rationale_table(self.dataset_root, self.style)
+            elif not table and self.dataset_root and Path(self.dataset_root) != trained_on:
+                saved = Path(self.dataset_root)
+                table = load_rationale_table(saved, self.style) if saved.is_dir() else {}
             self._table = table
         return self._table
 
