@@ -24,6 +24,19 @@ TINY = dict(
 )
 
 
+# A tiny ACT for stock lerobot-train runs: no pretrained ResNet (offline), chunks of 10, small layers.
+TINY_ACT_ARGS = [
+    "--policy.type=act",
+    "--policy.pretrained_backbone_weights=null",
+    "--policy.chunk_size=10",
+    "--policy.n_action_steps=10",
+    "--policy.dim_model=64",
+    "--policy.n_encoder_layers=1",
+    "--policy.n_decoder_layers=1",
+    "--policy.dim_feedforward=128",
+]
+
+
 def tiny_config(**overrides) -> AutoTracesConfig:
     return AutoTracesConfig(**{**TINY, **overrides})
 

@@ -12,6 +12,8 @@ from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, Meth
 from lerobot_autotraces.eval.claims import ClaimSpec
 from lerobot_autotraces.eval.closed_loop_suite import ClosedLoopSpec
 
+from .policy_helpers import TINY_ACT_ARGS
+
 TINY_TRAIN = [
     "--policy.device=cpu",
     "--policy.push_to_hub=false",
@@ -47,16 +49,7 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
             ),
             MethodSpec(
                 name="act",
-                train_args=[
-                    "--policy.type=act",
-                    "--policy.pretrained_backbone_weights=null",
-                    "--policy.chunk_size=10",
-                    "--policy.n_action_steps=10",
-                    "--policy.dim_model=64",
-                    "--policy.n_encoder_layers=1",
-                    "--policy.n_decoder_layers=1",
-                    *TINY_TRAIN,
-                ],
+                train_args=[*TINY_ACT_ARGS, *TINY_TRAIN],
             ),
             MethodSpec(name="constant_velocity", baseline="constant_velocity"),
         ],

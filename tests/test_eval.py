@@ -13,6 +13,8 @@ from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef, 
 from lerobot_autotraces.eval.metrics import HorizonAccumulator
 from lerobot_autotraces.geometry import compose_actions
 
+from .policy_helpers import TINY_ACT_ARGS
+
 BIN = Path(sys.executable).parent
 HORIZON_KEYS = {"L2", "L1", "FDE", "IEAcc", "TPR", "L2@S", "L1@S", "goal_in_targets", "n", "n_recordings"}
 HORIZON_KEYS |= {f"{m}_ci" for m in ("L2", "L1", "FDE", "IEAcc", "L2@S", "L1@S")}
@@ -116,16 +118,7 @@ def trained(sample_dataset_root, tmp_path_factory):
             "--policy.video_frames=2",
             "--policy.trajectory_mode=fixed",
         ],
-        "act": [
-            "--policy.type=act",
-            "--policy.pretrained_backbone_weights=null",
-            "--policy.chunk_size=10",
-            "--policy.n_action_steps=10",
-            "--policy.dim_model=64",
-            "--policy.n_encoder_layers=1",
-            "--policy.n_decoder_layers=1",
-            "--policy.dim_feedforward=128",
-        ],
+        "act": TINY_ACT_ARGS,
     }
     paths = {}
     for kind, args in runs.items():

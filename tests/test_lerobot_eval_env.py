@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from .policy_helpers import TINY_ACT_ARGS
+
 BIN = Path(sys.executable).parent
 pytestmark = pytest.mark.slow  # two lerobot CLI runs: about a minute on two cores
 
@@ -42,14 +44,7 @@ def act_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
     return _train(
         sample_dataset_root,
         tmp_path_factory.mktemp("act"),
-        "--policy.type=act",
-        "--policy.pretrained_backbone_weights=null",
-        "--policy.chunk_size=10",
-        "--policy.n_action_steps=10",
-        "--policy.dim_model=64",
-        "--policy.n_encoder_layers=1",
-        "--policy.n_decoder_layers=1",
-        "--policy.dim_feedforward=128",
+        *TINY_ACT_ARGS,
     )
 
 
