@@ -2,20 +2,20 @@
 
     autotraces-convert --source=scand --raw_dir=raw/scand --output_dir=data/scand --workers=8
 
-Each recording converts in its own worker into a shard dataset; the shards of each split are then
-merged with LeRobot's `aggregate_datasets`. The Python API is `convert(cfg)`, which returns the report.
+Each recording converts into a shard dataset, in this machine's worker processes (`--executor=local`) or
+as datatrove tasks (`--executor=datatrove` locally, `--executor=slurm` on a cluster; resumable); the
+shards of each split are then merged with LeRobot's `aggregate_datasets`. The Python API is
+`convert(cfg)`, which returns the report.
 """
 
+import json
 import logging
 import math
-import multiprocessing
 import shutil
 import sys
 import time
-from collections.abc import Iterator
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from contextlib import contextmanager
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -26,19 +26,38 @@ from tqdm import tqdm
 from . import output
 from .errors import ConversionError
 from .hub_push import push_splits
-from .merge import finish_split
+from .pipeline import assemble, fault, plan, worker_pool
 from .recording import Recording
-from .report import build_report, write_report
 from .resample import SamplingSettings
-from .shard import ShardSettings, convert_recording, init_worker
-from .sources import DEFAULT_NATIVE_FPS, SOURCES, discover
-from .splits import SPLITS, assign_splits, read_split_file
+from .shard import ShardSettings, convert_recording
+from .sources import DEFAULT_NATIVE_FPS, SOURCES
 
 logger = logging.getLogger(__name__)
 
 ON_ERROR = ("skip", "fail")
-# Options that say where and how fast a run went, not what the data are (left out of navigation.json).
-_MACHINE_SETTINGS = ("raw_dir", "output_dir", "workers", "overwrite", "push_to_hub", "private")
+EXECUTORS = ("local", "datatrove", "slurm")
+
+
+@dataclass
+class SlurmOptions:
+    """Where and how `--executor=slurm` submits its jobs (datatrove's SlurmPipelineExecutor options)."""
+
+    # Partition the conversion and aggregation jobs run on (required with --executor=slurm).
+    partition: str | None = None
+    # Time limit of each job, as Slurm reads it (HH:MM:SS).
+    time: str = "04:00:00"
+    # CPUs per task (a task converts its recordings one at a time; decoding uses a few threads).
+    cpus_per_task: int = 2
+    # Memory per CPU, in GB.
+    mem_per_cpu_gb: int = 4
+    # Name of the conversion job (the aggregation job is named <job_name>-aggregate).
+    job_name: str = "autotraces-convert"
+    # Folder of Slurm's own stdout/stderr files (default: <work_dir>/slurm_logs).
+    logs_dir: Path | None = None
+    # Shell line run before each task, e.g. "source .venv/bin/activate".
+    env_command: str | None = None
+    # Quality of service of the jobs.
+    qos: str = "normal"
 
 
 @dataclass
@@ -67,6 +86,16 @@ class ConvertConfig:
     seed: int = 0
     # Worker processes, each converting one recording at a time into its own shard.
     workers: int = 1
+    # local: this process and --workers worker processes; datatrove: datatrove's LocalPipelineExecutor
+    # (--tasks shards, --workers at once, resumable); slurm: datatrove's SlurmPipelineExecutor (--slurm.*).
+    executor: str = "local"
+    # datatrove / slurm: tasks, each converting one shard (a contiguous run) of the recordings (default: one
+    # task per recording).
+    tasks: int | None = None
+    # datatrove / slurm: resumable work folder (shards, task logs, completions); default OUT.datatrove.
+    work_dir: Path | None = None
+    # slurm: the cluster options.
+    slurm: SlurmOptions = field(default_factory=SlurmOptions)
     # skip: leave a bad file or span out and name it in the report; fail: stop at the first (exit status 1).
     on_error: str = "skip"
     # Store frames as MP4 video (true) or as PNG images (false).
@@ -99,6 +128,13 @@ class ConvertConfig:
             raise ConversionError(
                 "--push_to_hub=true needs --repo_id=<user>/<name> (the splits are pushed as it)"
             )
+        if self.executor not in EXECUTORS:
+            raise ConversionError(f"--executor must be one of {', '.join(EXECUTORS)}, not {self.executor!r}")
+        if self.executor == "slurm" and not self.slurm.partition:
+            raise ConversionError("--executor=slurm needs --slurm.partition=<partition>")
+        if self.tasks is not None and self.tasks < 1:
+            raise ConversionError(f"--tasks must be >= 1, not {self.tasks}")
+        self.work_dir = None if self.work_dir is None else Path(self.work_dir)
         if self.on_error not in ON_ERROR:
             raise ConversionError(f"--on_error must be skip or fail, not {self.on_error!r}")
         if not (self.fps > 0 and float(self.fps).is_integer()):
@@ -138,6 +174,12 @@ class ConvertConfig:
         return round(self.goal_horizon_s * int(self.fps))
 
     @property
+    def datatrove_dir(self) -> Path:
+        """The datatrove executors' resumable work folder."""
+        out = self.output_dir.resolve()
+        return self.work_dir or out.parent / f"{out.name}.datatrove"
+
+    @property
     def native_rate(self) -> float:
         return DEFAULT_NATIVE_FPS if self.native_fps is None else self.native_fps
 
@@ -155,49 +197,10 @@ class ConvertConfig:
 
     def settings(self) -> dict[str, Any]:
         """The options that shaped the data, as stored in the report and navigation.json."""
-        settings = {key: str(v) if isinstance(v, Path) else v for key, v in asdict(self).items()}
+        settings = json.loads(json.dumps(asdict(self), default=str))  # Paths as strings, at any depth
         if self.source in ("recon", "gnm", "gostanford"):
             settings["native_fps"] = self.native_rate
         return settings
-
-
-def _fault(entry: dict[str, Any]) -> str | None:
-    """The one-line reason `--on_error=fail` stops for, if this file has one."""
-    if entry["status"] == "failed":
-        reason = entry["reason"]
-    elif entry.get("faults"):
-        more = len(entry["faults"]) - 1
-        reason = entry["faults"][0] + (f" (and {more} more)" if more else "")
-    else:
-        return None
-    named = (entry["path"] and entry["path"] in reason) or reason.startswith(f"{entry['name']}: ")
-    return reason if named else f"{entry['name']}: {reason}"
-
-
-def _unlisted(recording: Recording, split_file: Path | None) -> dict[str, Any]:
-    path = getattr(recording, "path", None)
-    reason = f"listed in neither split of {split_file}"
-    return {
-        "name": recording.name,
-        "path": None if path is None else str(path),
-        "status": "unlisted",
-        "reason": reason,
-    }
-
-
-@contextmanager
-def _worker_pool(workers: int) -> Iterator[ProcessPoolExecutor | None]:
-    """Spawned worker processes (None: work in this process); pending work is cancelled on errors."""
-    if workers == 1:
-        yield None
-        return
-    context = multiprocessing.get_context("spawn")
-    counter = context.Value("i", 0)
-    pool = ProcessPoolExecutor(workers, context, initializer=init_worker, initargs=(counter,))
-    try:
-        yield pool
-    finally:
-        pool.shutdown(wait=True, cancel_futures=True)
 
 
 def _run_shards(
@@ -210,7 +213,7 @@ def _run_shards(
         def collect(i: int, entry: dict[str, Any]) -> None:
             results[i] = entry
             overall.update()
-            if fail and (reason := _fault(entry)):
+            if fail and (reason := fault(entry)):
                 raise ConversionError(reason)
 
         if pool is None:
@@ -227,118 +230,28 @@ def _run_shards(
     return results
 
 
-def _navigation(cfg: ConvertConfig, split: str) -> dict[str, Any]:
-    """meta/navigation.json of a split (the robot is added from the converted recordings)."""
-    return {
-        "history_length": cfg.history,
-        "fps": int(cfg.fps),
-        "goal_horizon_s": cfg.goal_horizon_s,
-        "goal_horizon_steps": cfg.goal_steps,
-        "source": cfg.source,
-        "image_size": cfg.image_size,
-        "split": split,
-        "conversion": {k: v for k, v in cfg.settings().items() if k not in _MACHINE_SETTINGS},
-    }
-
-
-def _split(
-    cfg: ConvertConfig,
-    recordings: list[Recording],
-    results: dict[int, dict[str, Any]],
-    listed: list[str | None] | None,
-) -> dict[int, str]:
-    """The split of each converted recording, drawn among the converted ones (so that the fractions count
-    usable recordings and a broken file cannot empty a split): test and val, or, with a split file, its
-    test and val from the converted recordings it puts in train."""
-    converted = [i for i, entry in results.items() if entry["status"] == "converted"]
-    if listed is None:
-        drawn = assign_splits(
-            [recordings[i] for i in converted], cfg.test_fraction, cfg.seed, val_fraction=cfg.val_fraction
-        )
-        return dict(zip(converted, drawn, strict=True))
-    splits = {i: str(listed[i]) for i in converted}
-    train = [i for i in converted if splits[i] == "train"]
-    drawn = assign_splits([recordings[i] for i in train], 0.0, cfg.seed, val_fraction=cfg.val_fraction)
-    return splits | dict(zip(train, drawn, strict=True))
-
-
-def _empty_reason(cfg: ConvertConfig, split: str, splits: dict[int, str]) -> str:
-    """Why a split got no converted recording, for the log."""
-    counts = ", ".join(f"{sum(s == name for s in splits.values())} {name}" for name in SPLITS)
-    if cfg.split_file is not None and split != "val":
-        return f"converted recordings: {counts}; {cfg.split_file} puts none of them in {split}"
-    if split == "train":
-        return f"converted recordings: {counts}"
-    fraction = cfg.val_fraction if split == "val" else cfg.test_fraction
-    if not fraction:
-        return f"converted recordings: {counts}; --{split}_fraction=0"
-    pool = "of the split file's train recordings" if cfg.split_file is not None else "recordings"
-    option = f"--{split}_fraction={fraction:g}"
-    return f"converted recordings: {counts}; too few {pool} for {option} (train keeps one)"
-
-
-def _write_splits(
-    cfg: ConvertConfig,
-    partial: Path,
-    files: list[dict[str, Any]],
-    shards: dict[int, Path],
-    splits: dict[int, str],
-    pool: ProcessPoolExecutor | None,
-) -> dict[str, dict[str, Any]]:
-    """Merge each split's shards into partial/<split>; a split with no converted recording is not written."""
-    written = {}
-    for split in SPLITS:
-        members = [(files[i], root) for i, root in shards.items() if splits.get(i) == split]
-        if not any(entry["status"] == "converted" for entry, _ in members):
-            if splits:
-                reason = _empty_reason(cfg, split, splits)
-                logger.warning("The %s split is empty: OUT/%s is not written (%s)", split, split, reason)
-            continue
-        repo_id = f"{cfg.dataset_repo_id}_{split}"
-        written[split] = finish_split(partial / split, repo_id, members, _navigation(cfg, split), pool)
-    return written
-
-
 def convert(cfg: ConvertConfig, recordings: list[Recording] | None = None) -> dict[str, Any]:
     """Convert `cfg.raw_dir` (or the given readers) into OUT/train, OUT/val and OUT/test; returns the report.
 
     Raises ConversionError for unusable options or input, and for the first fault under --on_error=fail;
-    OUT is then left as it was.
+    OUT is then left as it was. `--executor=slurm` only submits jobs: run it through `submit`.
     """
+    if cfg.executor != "local":
+        from .datatrove_pipeline import convert_with_datatrove
+
+        return convert_with_datatrove(cfg, recordings)
     start = time.perf_counter()
     out = cfg.output_dir.resolve()
     partial = output.begin(out, cfg.overwrite)
     try:
-        if recordings is None:
-            recordings = discover(cfg.source, cfg.raw_dir, cfg.native_rate)
-        if not recordings:
-            raise ConversionError(f"no {cfg.source} recordings found under {cfg.raw_dir}")
-        split_file = None if cfg.split_file is None else read_split_file(cfg.split_file)
-        segment_names = cfg.source in ("scand", "recon")  # GNM names their segments <file>_<k>
-        listed = assign_splits(recordings, 0.0, cfg.seed, split_file, segment_names) if split_file else None
-        shards = {
-            i: partial / "shards" / f"{i:05d}" for i in range(len(recordings)) if listed is None or listed[i]
-        }
+        shard_plan = plan(cfg, recordings)
+        shards = {i: partial / "shards" / f"{i:05d}" for i in shard_plan.shard_ids}
         (partial / "shards").mkdir()
-        jobs = [(recordings[i], root) for i, root in shards.items()]
-        with _worker_pool(max(1, min(cfg.workers, len(jobs)))) as pool:
+        jobs = [(shard_plan.recordings[i], root) for i, root in shards.items()]
+        with worker_pool(max(1, min(cfg.workers, len(jobs)))) as pool:
             entries = _run_shards(pool, jobs, cfg.shard_settings(), cfg.on_error == "fail")
             results = dict(zip(shards, entries, strict=True))
-            splits = _split(cfg, recordings, results, listed)
-            files = [
-                {**results[i], "split": splits.get(i)}
-                if i in results
-                else _unlisted(recording, cfg.split_file)
-                for i, recording in enumerate(recordings)
-            ]
-            merge_start = time.perf_counter()
-            written = _write_splits(cfg, partial, files, shards, splits, pool)
-        if not written:
-            reasons = "; ".join(f"{f['name']}: {f['reason']}" for f in files[:3])
-            raise ConversionError(f"no recording converted ({len(files)} found): {reasons}")
-        wall = time.perf_counter() - start
-        report = build_report(cfg.settings(), files, written, time.perf_counter() - merge_start, wall)
-        write_report(partial / output.REPORT_FILE, report)
+            report = assemble(cfg, shard_plan, results, shards, partial, pool, start)
         output.publish(partial, out)
     except BaseException:
         shutil.rmtree(partial, ignore_errors=True)
@@ -346,13 +259,7 @@ def convert(cfg: ConvertConfig, recordings: list[Recording] | None = None) -> di
     return report
 
 
-def main(args: list[str] | None = None) -> None:
-    init_logging()
-    try:
-        cfg = draccus.parse(ConvertConfig, args=args)
-        report = convert(cfg)
-    except ConversionError as err:
-        sys.exit(f"autotraces-convert: {err}")
+def _log_report(cfg: ConvertConfig, report: dict[str, Any]) -> None:
     for skipped in report["skipped"]:
         logger.warning("Skipped %s: %s", skipped["name"], skipped["reason"])
     for split, counts in report["splits"].items():
@@ -366,6 +273,26 @@ def main(args: list[str] | None = None) -> None:
         report["frames_per_second"],
         cfg.output_dir / output.REPORT_FILE,
     )
+
+
+def main(args: list[str] | None = None) -> None:
+    init_logging()
+    try:
+        cfg = draccus.parse(ConvertConfig, args=args)
+        if cfg.executor == "slurm":
+            from .datatrove_pipeline import submit_to_slurm
+
+            job_id = submit_to_slurm(cfg)
+            logger.info(
+                "Submitted Slurm job %s (aggregation, after the conversion tasks); the report will be %s",
+                job_id,
+                cfg.output_dir / output.REPORT_FILE,
+            )
+            return
+        report = convert(cfg)
+    except ConversionError as err:
+        sys.exit(f"autotraces-convert: {err}")
+    _log_report(cfg, report)
     if cfg.push_to_hub:
         for repo_id in push_splits(cfg.output_dir, report, cfg.private):
             logger.info("Pushed https://huggingface.co/datasets/%s", repo_id)

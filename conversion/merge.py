@@ -24,23 +24,27 @@ FAN_IN = 32
 EPISODE_SOURCES = Path("meta") / "episode_sources.jsonl"
 
 
-def aggregate_and_remove(sources: list[Path], root: Path, repo_id: str) -> Path:
-    """Merge `sources` into `root` in order, then delete them (they are this run's temporary datasets)."""
+def aggregate_and_remove(sources: list[Path], root: Path, repo_id: str, remove: bool = True) -> Path:
+    """Merge `sources` into `root` in order, then delete them (this run's temporary datasets) if `remove`."""
     aggregate_datasets([f"part/{s.name}" for s in sources], repo_id, roots=sources, aggr_root=root)
-    for source in sources:
+    for source in sources if remove else ():
         shutil.rmtree(source)
     return root
 
 
-def merge_shards(shards: list[Path], root: Path, repo_id: str, pool: Executor | None) -> None:
+def merge_shards(
+    shards: list[Path], root: Path, repo_id: str, pool: Executor | None, keep_shards: bool = False
+) -> None:
+    """Merge in a tree of FAN_IN; intermediate merges are always deleted, the shards unless kept."""
     level, depth = list(shards), 0
     while len(level) > FAN_IN:
         groups = [level[i : i + FAN_IN] for i in range(0, len(level), FAN_IN)]
         targets = [root.parent / f"{root.name}.merge{depth}-{j:05d}" for j in range(len(groups))]
         ids = [f"part/{target.name}" for target in targets]
-        level = list((pool.map if pool else map)(aggregate_and_remove, groups, targets, ids))
+        remove = [depth > 0 or not keep_shards] * len(groups)
+        level = list((pool.map if pool else map)(aggregate_and_remove, groups, targets, ids, remove))
         depth += 1
-    aggregate_and_remove(level, root, repo_id)
+    aggregate_and_remove(level, root, repo_id, remove=depth > 0 or not keep_shards)
 
 
 def finish_split(
@@ -49,10 +53,11 @@ def finish_split(
     entries: list[tuple[dict[str, Any], Path]],
     navigation: dict[str, Any],
     pool: Executor | None,
+    keep_shards: bool = False,
 ) -> dict[str, Any]:
     """Write the split dataset at `root` from the (report entry, shard) pairs of its recordings."""
     converted = [(entry, shard) for entry, shard in entries if entry["status"] == "converted"]
-    merge_shards([shard for _, shard in converted], root, repo_id, pool)
+    merge_shards([shard for _, shard in converted], root, repo_id, pool, keep_shards)
     robot = ",".join(sorted({entry["robot"] for entry, _ in converted}))
     info = load_info(root)
     info.robot_type = robot  # shards carry none: LeRobot merges only equal robot types

@@ -41,6 +41,14 @@ def begin(out: Path, overwrite: bool) -> Path:
             )
         logger.info("Removing %s, left by an interrupted run", stale)
         shutil.rmtree(stale)
+    check_target(out, overwrite)
+    partial = out.parent / f"{out.name}{_PARTIAL}{os.getpid()}"
+    partial.mkdir(parents=True)
+    return partial
+
+
+def check_target(out: Path, overwrite: bool) -> None:
+    """Refuse an OUT that holds a conversion (unless replaced) or splits that are not conversion output."""
     if (out / REPORT_FILE).exists() and not overwrite:
         raise ConversionError(f"{out} already holds a conversion; pass --overwrite=true to replace it")
     for split in SPLITS:
@@ -49,9 +57,6 @@ def begin(out: Path, overwrite: bool) -> Path:
             raise ConversionError(
                 f"{existing} exists and is not a conversion output; choose another --output_dir"
             )
-    partial = out.parent / f"{out.name}{_PARTIAL}{os.getpid()}"
-    partial.mkdir(parents=True)
-    return partial
 
 
 def publish(partial: Path, out: Path) -> None:
