@@ -29,6 +29,7 @@ import torch
 from decoding import build, forced_logits
 from lerobot.datasets import LeRobotDataset
 from lerobot.utils.collate import lerobot_collate_fn
+from loop_timing import PartTimer
 
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
@@ -53,27 +54,6 @@ class ReplanLatencyConfig:
     warmup: int = 2
     # Where the JSON of the results is written.
     output: str = "outputs/benchmarks/replan_latency.json"
-
-
-class PartTimer:
-    """Seconds spent in the wrapped callables during one re-plan."""
-
-    def __init__(self) -> None:
-        self.seconds: dict[str, float] = defaultdict(float)
-
-    def wrap(self, owner: object, name: str, part: str, when=lambda *a, **k: True) -> None:
-        original = getattr(owner, name)
-
-        def timed(*args, **kwargs):
-            if not when(*args, **kwargs):
-                return original(*args, **kwargs)
-            start = time.perf_counter()
-            try:
-                return original(*args, **kwargs)
-            finally:
-                self.seconds[part] += time.perf_counter() - start
-
-        setattr(owner, name, timed)
 
 
 def instrument(policy, horizon: int) -> PartTimer:

@@ -82,6 +82,15 @@ class AutoTracesConfig(PreTrainedConfig):
     # Fold the LoRA deltas and new token rows into the weights they adapt while in eval() (train() unfolds
     # them), so a decode step costs the plain backbone's; float32 backbones only, where unfolding is exact.
     merge_adapters_at_inference: bool = True
+    # eval() casts the language model to this dtype (float32: unchanged; bfloat16: half the weight
+    # traffic, rounded weights). One way: such a policy refuses train(); checkpoints keep float32.
+    inference_dtype: str = "float32"
+    # eval() quantises the decoder layers' linear layers to int8 (PyTorch dynamic quantisation, CPU only).
+    # One way, like inference_dtype.
+    inference_int8: bool = False
+    # eval() compiles the language model's KV-cached decode step with torch.compile (the first re-plans
+    # pay the compilation; exact up to kernel rounding).
+    compile_decode: bool = False
 
     # Sinusoidal frequencies per coordinate in the PointEncoder.
     point_num_frequencies: int = 32
@@ -170,6 +179,12 @@ class AutoTracesConfig(PreTrainedConfig):
             )
         if self.dtype not in ("float32", "bfloat16", "float16"):
             raise ValueError(f"dtype must be float32, bfloat16 or float16, got {self.dtype!r}.")
+        if self.inference_dtype not in ("float32", "bfloat16"):
+            raise ValueError(f"inference_dtype must be float32 or bfloat16, got {self.inference_dtype!r}.")
+        if self.inference_int8 and (self.inference_dtype != "float32" or self.dtype != "float32"):
+            raise ValueError(
+                "inference_int8 quantises a float32 model: leave dtype and inference_dtype float32."
+            )
         if self.video_frames < 1 or self.video_frame_stride < 1:
             raise ValueError("video_frames and video_frame_stride must be >= 1.")
 

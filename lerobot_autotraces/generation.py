@@ -65,30 +65,33 @@ def generate(
     next_position = position_ids[:, -1:] + 1
     banned = list(banned_token_ids) + ([] if allow_points else token_ids.as_list())
 
-    tokens: list[list[int]] = [[] for _ in range(batch_size)]
-    points: list[list[Tensor]] = [[] for _ in range(batch_size)]
+    # Everything stays on the device until the loop ends: one host read per step (have all stopped?).
+    step_tokens = torch.zeros(batch_size, max_new_tokens, dtype=torch.long, device=device)
+    step_points = torch.zeros(batch_size, max_new_tokens, 2, device=device)
+    step_alive = torch.zeros(batch_size, max_new_tokens, dtype=torch.bool, device=device)
     finished = torch.zeros(batch_size, dtype=torch.bool, device=device)
     horizons = horizons.to(device)
     points_so_far = torch.zeros(batch_size, dtype=torch.long, device=device)
     previous = torch.zeros(batch_size, 2, device=device)
-    for _ in range(max_new_tokens):
+    steps = 0
+    for step in range(max_new_tokens):
         step_logits = logits(last_hidden).float()
         if banned:
             step_logits[:, banned] = float("-inf")
         next_token = step_logits.argmax(dim=-1)
-        is_point = (next_token == token_ids.point) & ~finished
-        xy = point_head(last_hidden, previous) if bool(is_point.any()) else None
-        for i in torch.nonzero(~finished).flatten().tolist():
-            tokens[i].append(int(next_token[i]))
-            if is_point[i]:
-                points[i].append(xy[i].float().cpu())
-        finished |= next_token == eos_token_id
+        step_tokens[:, step], step_alive[:, step] = next_token, ~finished
+        steps = step + 1
+        if allow_points:  # the head runs for the whole batch: cheaper than asking the host who needs it
+            is_point = (next_token == token_ids.point) & ~finished
+            xy = point_head(last_hidden, previous).to(previous)
+            step_points[:, step] = xy
+        finished = finished | (next_token == eos_token_id)
         if bool(finished.all()):
             break
         step_embeds = embed(next_token[:, None])
-        if xy is not None:
-            previous = torch.where(is_point[:, None], xy.to(previous), previous)
-            points_so_far += is_point.long()
+        if allow_points:
+            previous = torch.where(is_point[:, None], xy, previous)
+            points_so_far = points_so_far + is_point.long()
             times, known = answer_point_times(points_so_far, horizons)
             encoded = point_encoder(xy, times, known)[:, None].to(step_embeds)
             step_embeds = torch.where(is_point[:, None, None], encoded, step_embeds)
@@ -98,7 +101,22 @@ def generate(
         )
         last_hidden = hidden[:, -1]
         next_position = next_position + 1
-    stopped = [bool(seq) and seq[-1] == eos_token_id for seq in tokens]
+    return _sequences(
+        step_tokens[:, :steps], step_points[:, :steps], step_alive[:, :steps], token_ids, eos_token_id
+    )
+
+
+def _sequences(
+    step_tokens: Tensor, step_points: Tensor, step_alive: Tensor, token_ids: TrajectoryTokenIds, eos: int
+) -> GeneratedSequences:
+    """Per sample, the tokens it generated before it stopped and the waypoint of each of its `<point>`s."""
+    step_tokens, step_points, step_alive = step_tokens.cpu(), step_points.float().cpu(), step_alive.cpu()
+    tokens, points = [], []
+    for sample_tokens, sample_points, alive in zip(step_tokens, step_points, step_alive, strict=True):
+        kept = sample_tokens[alive]
+        tokens.append(kept.tolist())
+        points.append(list(sample_points[alive][kept == token_ids.point]))
+    stopped = [bool(seq) and seq[-1] == eos for seq in tokens]
     return GeneratedSequences(tokens=tokens, points=points, stopped=stopped)
 
 

@@ -31,6 +31,7 @@ from .dataset_contract import apply_dataset_metadata
 from .frame_buffer import FrameBuffer
 from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold_last, point_answer_executed
 from .geometry import waypoints_to_actions
+from .inference_speedups import convert_for_inference, lossy_options
 from .model_card import autotraces_model_card
 from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
@@ -140,15 +141,31 @@ class AutoTracesPolicy(PreTrainedPolicy):
             )
             backbone.model.enable_input_require_grads()
         self._adapters_folded = False
+        self._speedups_applied = self._converted_for_inference = False
         if config.init_checkpoint and start_from_init_checkpoint:
             self._start_from(config.init_checkpoint)
         self.reset()
 
     def train(self, mode: bool = True) -> "AutoTracesPolicy":
-        """eval() folds the adapters into the weights for fast inference; train() unfolds them."""
+        """eval() folds the adapters into the weights for fast inference (and applies the inference
+        speed options); train() unfolds them."""
+        if mode:
+            self._refuse_if_converted("train")
         super().train(mode)
         self._fold_adapters(not mode)
+        if not mode and not self._speedups_applied:
+            convert_for_inference(self.backbone, self.config, str(self.config.device))
+            self._speedups_applied = True
+            self._converted_for_inference = bool(lossy_options(self.config))
         return self
+
+    def _refuse_if_converted(self, action: str) -> None:
+        if self._converted_for_inference:
+            raise RuntimeError(
+                f"Cannot {action} this policy: eval() converted it for inference "
+                f"({', '.join(lossy_options(self.config))}), which rounds its weights. Load the checkpoint "
+                "again without those options to train or save it."
+            )
 
     def _fold_adapters(self, fold: bool) -> None:
         """Merge (or unmerge) LoRA and the trainable token rows; a no-op where merging would round."""
@@ -531,6 +548,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         return {k: v.contiguous() for k, v in state.items() if k in trainable or k.startswith(own)}
 
     def _save_pretrained(self, save_directory: Path, state_dict: dict[str, Tensor] | None = None) -> None:
+        self._refuse_if_converted("save")
         folded = self._adapters_folded
         self._fold_adapters(False)  # a checkpoint holds the unmerged weights, whatever mode saves it
         try:

@@ -6,12 +6,16 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
+from .policy_helpers import build
+
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 
 
-def _run(script: str, *args: str) -> None:
+def _run(script: str, *args: str, backbone: str | None = "tiny") -> None:
     result = subprocess.run(
-        [sys.executable, str(BENCHMARKS / script), "--backbone=tiny", *args],
+        [sys.executable, str(BENCHMARKS / script), *([f"--backbone={backbone}"] if backbone else []), *args],
         capture_output=True,
         text=True,
         timeout=600,
@@ -22,7 +26,7 @@ def _run(script: str, *args: str) -> None:
 
 def test_decoding_benchmark_measures_correct_responses(tmp_path):
     out = tmp_path / "decoding.json"
-    _run("decoding.py", "--repeats=1", f"--output={out}")
+    _run("decoding.py", "--repeats=1", "--step_repeats=2", f"--output={out}")
     result = json.loads(out.read_text())
     # A correct point answer is <point_start> <point>xT <point_end> EOS.
     assert result["tpr"]["point"] == {str(t): t + 3 for t in (5, 10, 15, 20)}
@@ -30,6 +34,15 @@ def test_decoding_benchmark_measures_correct_responses(tmp_path):
     assert set(result["latency_s"]) == {"point", "text"} and set(result["throughput"]) == {"point", "text"}
     assert set(result["throughput"]["point"]) == {"1", "2", "4", "8"}
     assert len(result["steps"]["cached_s"]) == len(result["steps"]["recomputed_s"]) == 20
+    steps = result["loop_steps"]  # interleaved repeats: a point step against a text one, step 20 against 1
+    assert steps["point_over_text"]["n"] == steps["step_20_over_step_1"]["n"] == 2
+    assert len(steps["per_step_ms"]["point"]) == len(steps["per_step_ms"]["text"]) == 20
+    assert (
+        0
+        < steps["point_over_text"]["min"]
+        <= steps["point_over_text"]["median"]
+        <= steps["point_over_text"]["max"]
+    )
 
 
 def test_training_step_benchmark_pairs_both_steps(tmp_path):
@@ -74,3 +87,32 @@ def test_gpu_check_runs_its_phases_on_a_cpu(tmp_path):
     tokens = {name: phase["tokens"] for name, phase in figures["decoding"].items()}
     assert tokens["point_T10"] == 13 and tokens["point_T20"] == 23 and tokens["text_T10"] > 23
     assert (tmp_path / "work" / "backbone_tiny_quick" / "config.json").is_file()
+
+
+def test_trajectory_throughput_times_each_checkpoints_own_answers(sample_dataset_root, tmp_path):
+    checkpoints = {}
+    for mode in ("point", "text"):
+        policy, pre, post, _ = build(sample_dataset_root, trajectory_mode=mode)
+        checkpoints[mode] = tmp_path / mode
+        for part in (policy, pre, post):
+            part.save_pretrained(checkpoints[mode])
+    out = tmp_path / "throughput.json"
+    _run(
+        "trajectory_throughput.py",
+        f"--point_checkpoint={checkpoints['point']}",
+        f"--text_checkpoint={checkpoints['text']}",
+        f"--dataset_root={sample_dataset_root}",
+        "--horizons=[2,4]",
+        "--batch_sizes=[1,3]",
+        "--repeats=1",
+        f"--output={out}",
+        backbone=None,
+    )
+    modes = json.loads(out.read_text())["modes"]
+    assert set(modes) == {"point", "text"}
+    for entry in modes.values():
+        assert set(entry["results"]) == {"batch1_T2", "batch1_T4", "batch3_T2", "batch3_T4"}
+        for row in entry["results"].values():
+            parts = row["vision_s"] + row["prefill_s"] + row["decode_s"]
+            assert row["trajectories_per_s"] > 0 and 0 < row["prefill_share"] < 1
+            assert parts == pytest.approx(row["total_s"]) and row["decode_s"] > 0 and row["tokens"] >= 1

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import torch
 from torch import nn
@@ -24,6 +24,8 @@ class Backbone:
     processor: ProcessorMixin
     pretrained_vision: bool  # vision tower + projector carry pretrained weights: the policy freezes them
     weights_reproducible: bool  # False: the name cannot rebuild the weights, checkpoints must store them all
+    # The language model as the KV-cached steps call it (`compile_cached_step` swaps in a compiled one).
+    cached_step_model: nn.Module | None = field(default=None, repr=False)
 
     @property
     def model_type(self) -> str:
@@ -138,9 +140,12 @@ class Backbone:
         use_cache: bool = False,
     ) -> tuple[torch.Tensor, Cache | None]:
         """Run the language model alone: the policy merges video and point embeddings itself."""
+        model = self.language_model
+        if past_key_values is not None and self.cached_step_model is not None:
+            model = self.cached_step_model
         if use_cache and past_key_values is None:
             past_key_values = DynamicCache(config=self.model.config.text_config)
-        out = self.language_model(
+        out = model(
             inputs_embeds=inputs_embeds,
             attention_mask=attention_mask,
             position_ids=position_ids,
@@ -148,6 +153,14 @@ class Backbone:
             use_cache=use_cache,
         )
         return out.last_hidden_state, out.past_key_values if use_cache else None
+
+    def compile_cached_step(self) -> None:
+        """torch.compile the language model for one-token cached steps.
+
+        Static shapes: inductor's CPU code for dynamic ones does not build (torch 2.11); each cache length
+        compiles once, up to torch's recompile limit, beyond which those steps run eagerly.
+        """
+        self.cached_step_model = torch.compile(self.language_model, dynamic=False)
 
     def logits(self, hidden: torch.Tensor) -> torch.Tensor:
         return self.model.lm_head(hidden)
