@@ -12,7 +12,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .contract import wrap_angle
+from lerobot_autotraces.dataset_contract import wrap_angle
+
 from .recording import RecordingError, Streams
 
 # Reasons a step between two frames is cut, as counted in the report.

@@ -15,9 +15,16 @@ import numpy as np
 from lerobot.datasets import LeRobotDataset
 from tqdm import tqdm
 
-from lerobot_autotraces.dataset_contract import IMAGE_KEY, POSE_KEY, contract_features
+from lerobot_autotraces.dataset_contract import (
+    ACTION_KEY,
+    IMAGE_KEY,
+    POSE_KEY,
+    STATE_KEY,
+    contract_features,
+    crop_and_resize,
+    segment_frames,
+)
 
-from .contract import crop_and_resize, segment_frames
 from .raw_io import one_line
 from .recording import Recording, RecordingError
 from .resample import SamplingSettings, Timeline, sample
@@ -119,8 +126,8 @@ def _write(
         for k in range(len(actions)):
             frame = {
                 IMAGE_KEY: images[start + k],
-                "observation.state": states[k],
-                "action": actions[k],
+                STATE_KEY: states[k],
+                ACTION_KEY: actions[k],
                 POSE_KEY: poses[k],
                 "task": settings.task,
             }

@@ -2,18 +2,17 @@
 
 import logging
 from dataclasses import dataclass, field
+from typing import Any
 
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode
 
+from .dataset_contract import ACTION_KEY, IMAGE_KEY, NAVIGATION_METADATA, STATE_KEY, read_navigation_metadata
 from .optim import AutoTracesAdamWConfig, CosineWithWarmupRatioSchedulerConfig
 from .point_coordinates import POINT_COORDINATES
 
 logger = logging.getLogger(__name__)
 
-STATE_KEY = "observation.state"
-ACTION_KEY = "action"
-DEFAULT_IMAGE_KEY = "observation.images.front"
 TRAJECTORY_MODES = ("point", "text", "fixed")
 DEFAULT_TASK = "Navigate to the goal while respecting the people around you."
 
@@ -214,8 +213,8 @@ class AutoTracesConfig(PreTrainedConfig):
         if self.image_key:
             return self.image_key
         cameras = [k for k, ft in self.input_features.items() if ft.type is FeatureType.VISUAL]
-        if DEFAULT_IMAGE_KEY in cameras or not cameras:
-            return DEFAULT_IMAGE_KEY
+        if IMAGE_KEY in cameras or not cameras:
+            return IMAGE_KEY
         return cameras[0]
 
     def validate_features(self) -> None:
@@ -274,3 +273,45 @@ class AutoTracesConfig(PreTrainedConfig):
     @property
     def reward_delta_indices(self) -> None:
         return None
+
+
+def apply_dataset_metadata(config: AutoTracesConfig, dataset_meta: Any | None) -> None:
+    """Fill the dataset's frame rate into the config and check the converters' metadata against it."""
+    if dataset_meta is None:
+        return
+    config.dataset_fps = float(dataset_meta.fps)
+    navigation = read_navigation_metadata(dataset_meta.root) if getattr(dataset_meta, "root", None) else None
+    if navigation is None:
+        logger.warning(
+            "Dataset %s has no %s: taking history_length=%d from observation.state and one waypoint "
+            "every %.3g s from its fps.",
+            getattr(dataset_meta, "repo_id", "?"),
+            NAVIGATION_METADATA,
+            config.history_length,
+            1.0 / config.dataset_fps,
+        )
+        return
+    history = navigation.get("history_length")
+    if history is not None and int(history) != config.history_length:
+        raise ValueError(
+            f"The dataset's {NAVIGATION_METADATA} says history_length={history}, but observation.state "
+            f"holds {config.history_length} past waypoints."
+        )
+    spacing = navigation.get("waypoint_spacing_s")
+    if spacing is not None and abs(float(spacing) * config.dataset_fps - 1.0) > 1e-6:
+        raise ValueError(
+            f"The dataset's {NAVIGATION_METADATA} says waypoint_spacing_s={spacing}, but its fps is "
+            f"{config.dataset_fps}: the contract stores one waypoint per frame."
+        )
+    goal_steps = navigation.get("goal_horizon_steps")
+    if goal_steps is None and navigation.get("goal_horizon_s") is not None:
+        goal_steps = round(float(navigation["goal_horizon_s"]) * config.dataset_fps)
+    longest = max(config.train_horizon_range[1], config.inference_horizon)
+    if goal_steps is not None and int(goal_steps) <= longest:
+        logger.warning(
+            "The dataset's goal lies %d steps ahead, not further than the horizon T=%d the policy is "
+            "trained or asked for: the goal can be the last target itself (a given answer, not a "
+            "destination). Convert with a longer --goal_horizon_s.",
+            int(goal_steps),
+            longest,
+        )

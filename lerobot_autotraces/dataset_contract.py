@@ -1,19 +1,22 @@
-"""The dataset contract (README: the task and the dataset contract): what converters write, policies check."""
+"""The dataset contract (docs/dataset_contract.md): the feature keys, how `observation.state` and `action`
+derive from poses, the camera image, and meta/navigation.json. Every writer (converters, the world's
+environment, `autotraces-sample-data`) and every reader (the policy, the evaluator, CoT) uses this module,
+which imports nothing of the project, so any part can depend on it.
+"""
 
 import json
-import logging
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
-
-from .configuration_autotraces import AutoTracesConfig
-
-logger = logging.getLogger(__name__)
+from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 # Written by the converters next to LeRobot's own meta/info.json.
 NAVIGATION_METADATA = Path("meta") / "navigation.json"
-IMAGE_KEY = "observation.images.front"
+STATE_KEY = OBS_STATE
+ACTION_KEY = ACTION
+IMAGE_KEY = f"{OBS_IMAGES}.front"
 # (height, width, channels) of the GNM convention: 160x120 after a centre crop to 4:3.
 IMAGE_SHAPE = (120, 160, 3)
 # The raw odometry pose (x, y, yaw); not `observation.*`, so no policy takes it as an input.
@@ -33,12 +36,12 @@ def contract_features(
             "shape": tuple(image_shape),
             "names": ["height", "width", "channels"],
         },
-        "observation.state": {
+        STATE_KEY: {
             "dtype": "float32",
             "shape": (2 * history_length + 2,),
             "names": [f"{axis}{i}" for i in range(history_length) for axis in "xy"] + ["goal_x", "goal_y"],
         },
-        "action": {"dtype": "float32", "shape": (3,), "names": ["dx", "dy", "dyaw"]},
+        ACTION_KEY: {"dtype": "float32", "shape": (3,), "names": ["dx", "dy", "dyaw"]},
         POSE_KEY: {"dtype": "float32", "shape": (3,), "names": ["x", "y", "yaw"]},
     }
 
@@ -88,43 +91,55 @@ def read_navigation_metadata(root: str | Path) -> dict[str, Any] | None:
     return json.loads(path.read_text())
 
 
-def apply_dataset_metadata(config: AutoTracesConfig, dataset_meta: Any | None) -> None:
-    """Fill the dataset's frame rate into the config and check the converters' metadata against it."""
-    if dataset_meta is None:
-        return
-    config.dataset_fps = float(dataset_meta.fps)
-    navigation = read_navigation_metadata(dataset_meta.root) if getattr(dataset_meta, "root", None) else None
-    if navigation is None:
-        logger.warning(
-            "Dataset %s has no %s: taking history_length=%d from observation.state and one waypoint "
-            "every %.3g s from its fps.",
-            getattr(dataset_meta, "repo_id", "?"),
-            NAVIGATION_METADATA,
-            config.history_length,
-            1.0 / config.dataset_fps,
-        )
-        return
-    history = navigation.get("history_length")
-    if history is not None and int(history) != config.history_length:
-        raise ValueError(
-            f"The dataset's {NAVIGATION_METADATA} says history_length={history}, but observation.state "
-            f"holds {config.history_length} past waypoints."
-        )
-    spacing = navigation.get("waypoint_spacing_s")
-    if spacing is not None and abs(float(spacing) * config.dataset_fps - 1.0) > 1e-6:
-        raise ValueError(
-            f"The dataset's {NAVIGATION_METADATA} says waypoint_spacing_s={spacing}, but its fps is "
-            f"{config.dataset_fps}: the contract stores one waypoint per frame."
-        )
-    goal_steps = navigation.get("goal_horizon_steps")
-    if goal_steps is None and navigation.get("goal_horizon_s") is not None:
-        goal_steps = round(float(navigation["goal_horizon_s"]) * config.dataset_fps)
-    longest = max(config.train_horizon_range[1], config.inference_horizon)
-    if goal_steps is not None and int(goal_steps) <= longest:
-        logger.warning(
-            "The dataset's goal lies %d steps ahead, not further than the horizon T=%d the policy is "
-            "trained or asked for: the goal can be the last target itself (a given answer, not a "
-            "destination). Convert with a longer --goal_horizon_s.",
-            int(goal_steps),
-            longest,
-        )
+def wrap_angle(angle: np.ndarray) -> np.ndarray:
+    """Angles in [-pi, pi)."""
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+def robot_frame_states(poses: np.ndarray, history_length: int, goal_steps: int) -> np.ndarray:
+    """`observation.state` (K, 2L+2): waypoints t-L..t-1 then the goal t+goal_steps, in the frame at t.
+
+    Indices before the segment start clamp to its first pose and the goal clamps to its last pose,
+    so every frame of a segment carries the same layout without padding.
+    """
+    t = np.arange(len(poses))
+    past = np.maximum(t[:, None] + np.arange(-history_length, 0)[None, :], 0)
+    goal = np.minimum(t + goal_steps, len(poses) - 1)
+    points = np.concatenate([poses[past, :2], poses[goal, None, :2]], axis=1)
+    return to_frame(points, poses[:, None, :]).reshape(len(poses), -1).astype(np.float32)
+
+
+def step_actions(poses: np.ndarray) -> np.ndarray:
+    """`action` (K-1, 3): the SE(2) motion (dx, dy, dyaw) from pose t to pose t+1 in the frame at t.
+
+    One row fewer than poses: the last pose only ends the motion before it, so no action is invented
+    for it (a zero row would read as a real "stand still" target to stock ACT / Diffusion).
+    """
+    actions = np.empty((max(len(poses) - 1, 0), 3))
+    actions[:, :2] = to_frame(poses[1:, :2], poses[:-1])
+    actions[:, 2] = wrap_angle(poses[1:, 2] - poses[:-1, 2])
+    return actions.astype(np.float32)
+
+
+def segment_frames(
+    poses: np.ndarray, history_length: int, goal_steps: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The K-1 frames of a segment of K poses: (`observation.state`, `action`, `pose`) rows.
+
+    States and goals are computed from all K poses (a goal may be the final pose); the final pose is
+    not a frame of its own: it is where the last frame's action ends.
+    """
+    states = robot_frame_states(poses, history_length, goal_steps)[:-1]
+    return states, step_actions(poses), poses[:-1].astype(np.float32)
+
+
+def crop_and_resize(image: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Centre-crop to the aspect of (width, height), 4:3 by default as in GNM, then resize (area filter)."""
+    rows, cols = image.shape[:2]
+    if cols * height > rows * width:
+        keep = round(rows * width / height)
+        image = image[:, (cols - keep) // 2 : (cols - keep) // 2 + keep]
+    else:
+        keep = round(cols * height / width)
+        image = image[(rows - keep) // 2 : (rows - keep) // 2 + keep]
+    return np.ascontiguousarray(cv2.resize(image, (width, height), interpolation=cv2.INTER_AREA))

@@ -26,8 +26,8 @@ from .checkpoint_files import (
     read_checkpoint_config,
     refuse_checkpoint_remote_code,
 )
-from .configuration_autotraces import STATE_KEY, AutoTracesConfig
-from .dataset_contract import apply_dataset_metadata
+from .configuration_autotraces import AutoTracesConfig, apply_dataset_metadata
+from .dataset_contract import STATE_KEY
 from .frame_buffer import FrameBuffer
 from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold_last, point_answer_executed
 from .geometry import waypoints_to_actions

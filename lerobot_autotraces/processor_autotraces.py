@@ -30,7 +30,8 @@ from .batch_keys import (
     RATIONALE_QUESTION_PREFIX,
     TRAJECTORY_PREFIX,
 )
-from .configuration_autotraces import ACTION_KEY, STATE_KEY, AutoTracesConfig
+from .configuration_autotraces import AutoTracesConfig
+from .dataset_contract import ACTION_KEY, IMAGE_KEY, STATE_KEY
 from .finite_inputs import check_finite
 from .geometry import compose_actions, split_state
 from .prompt import PromptBuilder
@@ -120,7 +121,7 @@ class AutoTracesPromptStep(ProcessorStep):
     max_horizon: int = 20
     train_horizon_range: tuple[int, int] = (5, 10)
     inference_horizon: int = 10
-    video_key: str = "observation.images.front"
+    video_key: str = IMAGE_KEY
     video_frames: int = 9
     video_fps: float = 1.0
     waypoint_spacing_s: float = 1.0

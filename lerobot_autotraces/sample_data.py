@@ -16,12 +16,22 @@ import draccus
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
-from conversion.contract import segment_frames
-
-from .dataset_contract import IMAGE_SHAPE, POSE_KEY, contract_features, to_frame, write_navigation_metadata
+from .camera import CameraModel
+from .dataset_contract import (
+    ACTION_KEY,
+    IMAGE_KEY,
+    IMAGE_SHAPE,
+    POSE_KEY,
+    STATE_KEY,
+    contract_features,
+    segment_frames,
+    to_frame,
+    write_navigation_metadata,
+)
 
 logger = logging.getLogger(__name__)
-FOCAL_PX, CAMERA_HEIGHT_M = 80.0, 0.5
+# The sample renderer's camera, recorded in meta/navigation.json like a converter's.
+CAMERA = CameraModel(fx=80.0, fy=80.0, cx=IMAGE_SHAPE[1] / 2, cy=IMAGE_SHAPE[0] / 2, height_m=0.5)
 
 
 @dataclass
@@ -67,13 +77,8 @@ def render_road(future: np.ndarray) -> np.ndarray:
     image = np.zeros(IMAGE_SHAPE, dtype=np.uint8)
     image[: height // 2] = (170, 200, 230)
     image[height // 2 :] = (70, 90, 70)
-    focal, camera_height = FOCAL_PX, CAMERA_HEIGHT_M
-    ahead = future[future[:, 0] > 0.3]
-    if len(ahead) >= 1:
-        pixels = np.stack(
-            [width / 2 - focal * ahead[:, 1] / ahead[:, 0], height / 2 + focal * camera_height / ahead[:, 0]],
-            axis=-1,
-        )
+    pixels = CAMERA.project_ahead(future, near_m=0.3)
+    if len(pixels) >= 1:
         polyline = np.concatenate([[[width / 2, height - 1]], pixels]).astype(np.int32)
         cv2.polylines(image, [polyline], False, (230, 230, 230), thickness=9)
     return image
@@ -88,9 +93,9 @@ def episode_frames(poses: np.ndarray, history_length: int, goal_steps: int) -> l
         future = to_frame(poses[t + 1 : t + 12, :2], poses[t])
         frames.append(
             {
-                "observation.images.front": render_road(future),
-                "observation.state": states[t],
-                "action": actions[t],
+                IMAGE_KEY: render_road(future),
+                STATE_KEY: states[t],
+                ACTION_KEY: actions[t],
                 POSE_KEY: frame_poses[t],
             }
         )
@@ -123,13 +128,7 @@ def write_sample_dataset(cfg: SampleDataConfig) -> LeRobotDataset:
         goal_horizon_steps=goal_steps,
         source="sample",
         robot="unicycle",
-        camera={
-            "fx": FOCAL_PX,
-            "fy": FOCAL_PX,
-            "cx": IMAGE_SHAPE[1] / 2,
-            "cy": IMAGE_SHAPE[0] / 2,
-            "height_m": CAMERA_HEIGHT_M,
-        },
+        camera=CAMERA.to_navigation(),
     )
     return dataset
 

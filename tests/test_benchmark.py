@@ -12,16 +12,10 @@ from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, Meth
 from lerobot_autotraces.eval.claims import ClaimSpec
 from lerobot_autotraces.eval.closed_loop_suite import ClosedLoopSpec
 
+from .lerobot_cli import TRAIN_ARGS
 from .policy_helpers import TINY_ACT_ARGS
 
-TINY_TRAIN = [
-    "--policy.device=cpu",
-    "--policy.push_to_hub=false",
-    "--batch_size=2",
-    "--steps=2",
-    "--num_workers=0",
-    "--save_freq=2",
-]
+TINY_TRAIN = [*TRAIN_ARGS, "--steps=2", "--save_freq=2"]
 
 
 def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_path):

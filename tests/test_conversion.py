@@ -13,19 +13,26 @@ import pytest
 import torch
 from lerobot.datasets import LeRobotDataset
 
-from conversion.contract import crop_and_resize, robot_frame_states, segment_frames, step_actions, wrap_angle
 from conversion.convert import ConvertConfig, convert, main
 from conversion.errors import ConversionError
 from conversion.gnm import GnmTrajectory
 from conversion.merge import EPISODE_SOURCES
-from conversion.raw_writers import write_gnm_folder, write_recon_hdf5, write_scand_bag
 from conversion.recon import ReconFile
 from conversion.recording import Recording, RecordingError, Streams
 from conversion.resample import SamplingSettings, sample
 from conversion.scand import ScandBag
 from conversion.splits import assign_splits, read_split_file, split_counts
-from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA, read_navigation_metadata
+from lerobot_autotraces.dataset_contract import (
+    NAVIGATION_METADATA,
+    crop_and_resize,
+    read_navigation_metadata,
+    robot_frame_states,
+    segment_frames,
+    step_actions,
+    wrap_angle,
+)
 from lerobot_autotraces.geometry import compose_actions
+from lerobot_autotraces.world.raw_writers import write_gnm_folder, write_recon_hdf5, write_scand_bag
 
 from .episode_checks import assert_actions_reach_next_poses, episode_sources, final_poses, raw_odometry
 

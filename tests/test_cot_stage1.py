@@ -2,11 +2,8 @@
 continue into stage 2 from that checkpoint, then generate a rationale with the stage-1 policy."""
 
 import json
-import os
 import re
 import shutil
-import subprocess
-import sys
 from pathlib import Path
 
 import torch
@@ -19,24 +16,14 @@ from lerobot_autotraces import AutoTracesPolicy
 from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, run
 from lerobot_autotraces.processor_autotraces import RATIONALE_KEY, AutoTracesRationaleStep
 from lerobot_autotraces.rationale import load_rationale_table
+from tests.lerobot_cli import lerobot_train
 from tests.policy_helpers import inference_batch
-
-BIN = Path(sys.executable).parent
 
 
 def _train(*args: str) -> str:
-    """Run stock lerobot-train; returns its log, failing the test with the log's tail on error."""
-    common = ["--policy.device=cpu", "--policy.push_to_hub=false", "--num_workers=0", "--batch_size=2"]
-    out = subprocess.run(
-        [str(BIN / "lerobot-train"), *common, "--log_freq=1", "--steps=2", "--save_freq=2", *args],
-        capture_output=True,
-        text=True,
-        env=dict(os.environ, HF_HUB_OFFLINE="1"),
-        timeout=600,
-    )
-    log = out.stdout + out.stderr
-    assert out.returncode == 0, log[-4000:]
-    return log
+    """Two steps of stock lerobot-train, logging every step; returns its log."""
+    result = lerobot_train("--log_freq=1", "--steps=2", "--save_freq=2", *args)
+    return result.stdout + result.stderr
 
 
 def test_stage1_trains_on_annotated_rationales_and_stage2_starts_from_it(sample_dataset_root, tmp_path):

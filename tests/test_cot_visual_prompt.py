@@ -4,18 +4,15 @@ import cv2
 import numpy as np
 import pytest
 
+from lerobot_autotraces.camera import SCAND_CAMERA, CameraConfig, CameraModel, resolve_camera
 from lerobot_autotraces.cot.meta_actions import MetaActionConfig, label_positions, meta_actions
 from lerobot_autotraces.cot.visual_prompt import (
     FUTURE_RGB,
     HISTORY_RGB,
-    SCAND_CAMERA,
-    CameraConfig,
-    CameraModel,
     DrawConfig,
     draw_on_camera,
     draw_top_down,
     encode_image,
-    resolve_camera,
 )
 
 HISTORY = np.stack([np.linspace(-4, -0.5, 8), np.zeros(8)], axis=1)

@@ -17,6 +17,7 @@ from safetensors.torch import load_file
 
 from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, run
 
+from .lerobot_cli import TRAIN_ARGS
 from .policy_helpers import inference_batch
 
 RECORD_EACH_RANK = """
@@ -59,10 +60,7 @@ def _torchrun(tmp_path: Path, ranks_dir: Path, *args: str) -> None:
         str(ranks_dir),
         "--policy.backbone=tiny",
         "--policy.video_frames=2",
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        "--num_workers=0",
-        "--batch_size=2",
+        *TRAIN_ARGS,
         "--steps=3",
         "--save_freq=3",
         *args,

@@ -1,10 +1,13 @@
+import ast
 import json
 import logging
 import shutil
+from pathlib import Path
 
 import pytest
 import torch
 
+from lerobot_autotraces import dataset_contract
 from lerobot_autotraces.backbones import load_backbone
 from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
 from lerobot_autotraces.tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
@@ -62,3 +65,22 @@ def test_a_goal_no_further_than_the_horizon_is_warned_about(sample_dataset_root,
     with caplog.at_level(logging.WARNING):
         build(str(root))
     assert "goal lies 5 steps ahead" in caplog.text and "T=5" in caplog.text
+
+
+def test_the_contract_module_imports_nothing_of_the_project():
+    """Every part may depend on the contract because it depends on no part."""
+    source = Path(dataset_contract.__file__).read_text()
+    imported = [
+        node.module if isinstance(node, ast.ImportFrom) else alias.name
+        for node in ast.walk(ast.parse(source))
+        if isinstance(node, ast.Import | ast.ImportFrom)
+        for alias in node.names
+    ]
+    project = [
+        name
+        for name in imported
+        if name is None or name.split(".")[0] in ("lerobot_autotraces", "conversion")
+    ]
+    assert not project and all(
+        node.level == 0 for node in ast.walk(ast.parse(source)) if isinstance(node, ast.ImportFrom)
+    )

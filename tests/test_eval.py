@@ -1,7 +1,4 @@
 import json
-import os
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -13,9 +10,9 @@ from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef, 
 from lerobot_autotraces.eval.metrics import HorizonAccumulator
 from lerobot_autotraces.geometry import compose_actions
 
+from .lerobot_cli import train_checkpoint
 from .policy_helpers import TINY_ACT_ARGS
 
-BIN = Path(sys.executable).parent
 HORIZON_KEYS = {"L2", "L1", "FDE", "IEAcc", "TPR", "L2@S", "L1@S", "goal_in_targets", "n", "n_recordings"}
 HORIZON_KEYS |= {f"{m}_ci" for m in ("L2", "L1", "FDE", "IEAcc", "L2@S", "L1@S")}
 
@@ -75,34 +72,11 @@ def test_baseline_evaluation_writes_the_documented_outputs(sample_dataset_root, 
         assert (tmp_path / plot).stat().st_size > 10_000
 
 
-def _lerobot_train(*args: str) -> None:
-    out = subprocess.run(
-        [
-            str(BIN / "lerobot-train"),
-            "--policy.device=cpu",
-            "--policy.push_to_hub=false",
-            "--num_workers=0",
-            "--batch_size=2",
-            *args,
-        ],
-        capture_output=True,
-        text=True,
-        env=dict(os.environ, HF_HUB_OFFLINE="1"),
-        timeout=600,
-    )
-    assert out.returncode == 0, out.stderr[-3000:]
-
-
 @pytest.fixture(scope="module")
 def trained(sample_dataset_root, tmp_path_factory):
     """Tiny checkpoints of each kind, trained two steps each through stock lerobot-train."""
     root = tmp_path_factory.mktemp("ckpt")
-    common = [
-        f"--dataset.root={sample_dataset_root}",
-        "--dataset.repo_id=local/sample",
-        "--steps=2",
-        "--save_freq=2",
-    ]
+    data = [f"--dataset.root={sample_dataset_root}", "--dataset.repo_id=local/sample"]
     runs = {
         "point": ["--policy.type=autotraces", "--policy.backbone=tiny", "--policy.video_frames=2"],
         "text": [
@@ -120,11 +94,7 @@ def trained(sample_dataset_root, tmp_path_factory):
         ],
         "act": TINY_ACT_ARGS,
     }
-    paths = {}
-    for kind, args in runs.items():
-        _lerobot_train(*args, *common, f"--output_dir={root / kind}")
-        paths[kind] = str(root / kind / "checkpoints" / "last" / "pretrained_model")
-    return paths
+    return {kind: str(train_checkpoint(root / kind, *args, *data)) for kind, args in runs.items()}
 
 
 @pytest.mark.parametrize("kind", ["point", "text", "fixed", "act"])

@@ -16,7 +16,6 @@ import pytest
 
 from conversion.convert import ConvertConfig, convert
 from conversion.merge import EPISODE_SOURCES as CONVERTER_EPISODE_SOURCES
-from conversion.raw_writers import write_gnm_folder
 from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
 from lerobot_autotraces.eval import evaluate as evaluate_module
 from lerobot_autotraces.eval.dataset_checks import EPISODE_SOURCES
@@ -38,6 +37,7 @@ from lerobot_autotraces.eval.metrics import (
     paired_difference,
 )
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.world.raw_writers import write_gnm_folder
 
 from .policy_helpers import build
 

@@ -13,6 +13,8 @@ from pathlib import Path
 
 import pytest
 
+from .lerobot_cli import TRAIN_ARGS
+
 REPO_ID = "someone/autotraces-tiny"
 COMMIT = "0123456789abcdef0123456789abcdef01234567"
 
@@ -86,16 +88,14 @@ def pushed(sample_dataset_root, tmp_path_factory):
         "--policy.type=autotraces",
         "--policy.backbone=tiny",
         "--policy.video_frames=2",
-        "--policy.device=cpu",
+        *TRAIN_ARGS,
         "--policy.push_to_hub=true",
         f"--policy.repo_id={REPO_ID}",
         "--dataset.repo_id=local/sample",
         f"--dataset.root={sample_dataset_root}",
         f"--output_dir={base / 'run'}",
-        "--batch_size=2",
         "--steps=2",
         "--save_freq=2",
-        "--num_workers=0",
     )
     assert run.returncode == 0, run.stderr[-3000:]
     return sorted(commits.iterdir(), key=lambda p: int(p.name)), base / "run" / "checkpoints" / "last"

@@ -1,31 +1,10 @@
 """Stock LeRobot entry points find and train the policy (installed plugin, no extra flag)."""
 
 import json
-import os
 import subprocess
 import sys
-from pathlib import Path
 
-BIN = Path(sys.executable).parent
-
-
-def _train(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, HF_HUB_OFFLINE="1")
-    return subprocess.run(
-        [
-            str(BIN / "lerobot-train"),
-            "--policy.device=cpu",
-            "--policy.push_to_hub=false",
-            "--num_workers=0",
-            "--batch_size=2",
-            "--log_freq=1",
-            *args,
-        ],
-        capture_output=True,
-        text=True,
-        env=env,
-        timeout=600,
-    )
+from .lerobot_cli import lerobot_train
 
 
 def test_plugin_is_discovered_like_lerobot_eval_does():
@@ -40,23 +19,23 @@ def test_plugin_is_discovered_like_lerobot_eval_does():
 
 
 def test_lerobot_train_runs_and_continues_from_checkpoint(sample_dataset_root, tmp_path):
-    first = _train(
+    first = lerobot_train(
         "--policy.type=autotraces",
         "--policy.backbone=tiny",
         "--policy.video_frames=2",
         "--dataset.repo_id=local/sample",
         f"--dataset.root={sample_dataset_root}",
         f"--output_dir={tmp_path / 'first'}",
+        "--log_freq=1",
         "--steps=3",
         "--save_freq=3",
     )
-    assert first.returncode == 0, first.stderr[-3000:]
     assert "point_loss" in first.stderr + first.stdout
     checkpoint = tmp_path / "first" / "checkpoints" / "last" / "pretrained_model"
     steps = json.loads((checkpoint / "policy_preprocessor.json").read_text())["steps"]
     assert "autotraces_prompt" in [s["registry_name"] for s in steps]
 
-    second = _train(
+    lerobot_train(
         f"--policy.path={checkpoint}",
         "--dataset.repo_id=local/sample",
         f"--dataset.root={sample_dataset_root}",
@@ -64,34 +43,31 @@ def test_lerobot_train_runs_and_continues_from_checkpoint(sample_dataset_root, t
         "--steps=2",
         "--save_freq=2",
     )
-    assert second.returncode == 0, second.stderr[-3000:]
     assert (tmp_path / "second" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
 
 def test_a_stage_chained_with_another_mode_builds_its_own_prompts(sample_dataset_root, tmp_path):
     data = ["--dataset.repo_id=local/sample", f"--dataset.root={sample_dataset_root}"]
     tiny = ["--policy.backbone=tiny", "--policy.video_frames=2"]
-    first = _train(
+    lerobot_train(
         "--policy.type=autotraces", *tiny, *data, f"--output_dir={tmp_path / 'point'}", "--steps=1",
         "--save_freq=1",
     )  # fmt: skip
-    assert first.returncode == 0, first.stderr[-3000:]
     checkpoint = tmp_path / "point" / "checkpoints" / "last" / "pretrained_model"
 
     # --policy.path keeps the checkpoint's preprocessor: its `point` prompts are refused, by name.
-    kept = _train(
+    kept = lerobot_train(
         f"--policy.path={checkpoint}", "--policy.stage=2", "--policy.trajectory_mode=fixed", *data,
-        f"--output_dir={tmp_path / 'kept'}", "--steps=1", "--save_freq=1",
+        f"--output_dir={tmp_path / 'kept'}", "--steps=1", "--save_freq=1", check=False,
     )  # fmt: skip
     assert kept.returncode != 0
     assert "trajectory_mode='point' (policy: 'fixed')" in kept.stderr
 
-    chained = _train(
+    chained = lerobot_train(
         "--policy.type=autotraces", "--policy.stage=2", "--policy.trajectory_mode=fixed", *tiny,
         f"--policy.init_checkpoint={checkpoint}", *data,
         f"--output_dir={tmp_path / 'fixed'}", "--steps=2", "--save_freq=2",
     )  # fmt: skip
-    assert chained.returncode == 0, chained.stderr[-3000:]
     assert f"starts from the weights of {checkpoint}" in chained.stderr
     saved = tmp_path / "fixed" / "checkpoints" / "last" / "pretrained_model" / "policy_preprocessor.json"
     steps = json.loads(saved.read_text())["steps"]

@@ -2,41 +2,21 @@
 extra flag), and refuses a policy whose inputs the environment does not give, naming them."""
 
 import json
-import os
 import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
+from .lerobot_cli import run_cli, train_checkpoint
 from .policy_helpers import TINY_ACT_ARGS
 
-BIN = Path(sys.executable).parent
 pytestmark = pytest.mark.slow  # two lerobot CLI runs: about a minute on two cores
-
-
-def _run(tool: str, *args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, HF_HUB_OFFLINE="1")
-    return subprocess.run([str(BIN / tool), *args], capture_output=True, text=True, env=env, timeout=600)
 
 
 def _train(dataset_root: Path, out: Path, *policy_args: str) -> Path:
     """Two steps of stock lerobot-train on the sample dataset; the last checkpoint's pretrained_model."""
-    train = _run(
-        "lerobot-train",
-        *policy_args,
-        "--policy.device=cpu",
-        "--policy.push_to_hub=false",
-        "--dataset.repo_id=local/sample",
-        f"--dataset.root={dataset_root}",
-        "--num_workers=0",
-        "--batch_size=2",
-        "--steps=2",
-        "--save_freq=2",
-        f"--output_dir={out / 'train'}",
-    )
-    assert train.returncode == 0, train.stderr[-3000:]
-    return out / "train" / "checkpoints" / "last" / "pretrained_model"
+    data = ["--dataset.repo_id=local/sample", f"--dataset.root={dataset_root}"]
+    return train_checkpoint(out / "train", *policy_args, *data)
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +29,7 @@ def act_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
 
 
 def _eval(checkpoint: Path, out: Path, *args: str) -> subprocess.CompletedProcess:
-    return _run(
+    return run_cli(
         "lerobot-eval",
         f"--policy.path={checkpoint}",
         "--policy.device=cpu",

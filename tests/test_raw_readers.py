@@ -1,4 +1,4 @@
-"""Raw-format readers on genuine-format files written by conversion.raw_writers, healthy and broken."""
+"""Raw-format readers on genuine-format files (written by the world's raw_writers), healthy and broken."""
 
 import os
 import pickle
@@ -10,10 +10,15 @@ from rosbags.rosbag1 import Reader, Writer
 from rosbags.typesys import Stores, get_typestore
 
 from conversion.gnm import GnmTrajectory, discover_gnm_trajectories, gnm_split_group
-from conversion.raw_writers import RECORD_LATENCY_S, write_gnm_folder, write_recon_hdf5, write_scand_bag
 from conversion.recon import ReconFile
 from conversion.recording import RecordingError
 from conversion.scand import MAIN_TOPICS, ScandBag, image_topic_rank
+from lerobot_autotraces.world.raw_writers import (
+    RECORD_LATENCY_S,
+    write_gnm_folder,
+    write_recon_hdf5,
+    write_scand_bag,
+)
 
 T0 = 1_636_000_000.0  # SCAND-era epoch seconds: stamps must survive float64 at this magnitude
 BROKEN_JPEG = b"\xff\xd8\xff\xe0 this is not a JPEG"

@@ -34,6 +34,7 @@ import draccus
 from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
+from ..camera import CameraConfig, resolve_camera
 from ..dataset_contract import read_navigation_metadata
 from ..rationale import COT_STYLE
 from .backends import (
@@ -53,7 +54,6 @@ from .instruction import AnswerError, parse_answer, reprompt
 from .meta_actions import MetaActionConfig
 from .prompting import PromptConfig, RequestBuilder
 from .samples import FrameReader, read_samples
-from .visual_prompt import CameraConfig, resolve_camera
 from .writer import write_rationales
 
 logger = logging.getLogger(__name__)

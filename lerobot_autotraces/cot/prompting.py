@@ -9,13 +9,14 @@ import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 
+from ..camera import CameraModel
 from ..dataset_contract import IMAGE_KEY
 from .backends import Prompt, PromptImage
 from .facts import TrajectoryFacts, trajectory_facts
 from .instruction import SYSTEM, build_instruction
 from .meta_actions import MetaActionConfig
 from .samples import FrameReader, NavigationSample
-from .visual_prompt import CameraModel, DrawConfig, draw_on_camera, draw_top_down, encode_image
+from .visual_prompt import DrawConfig, draw_on_camera, draw_top_down, encode_image
 
 PROMPT_VERSION = 1
 

@@ -14,10 +14,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from ..dataset_contract import read_navigation_metadata
+from ..dataset_contract import ACTION_KEY, STATE_KEY, read_navigation_metadata
 from ..geometry import compose_actions, split_state
 
-STATE_KEY, ACTION_KEY = "observation.state", "action"
 _COLUMNS = ("index", "episode_index", "frame_index", STATE_KEY, ACTION_KEY)
 
 

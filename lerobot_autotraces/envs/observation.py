@@ -4,8 +4,7 @@ runs unchanged: the camera frame the converter would write for the same pose, an
 
 import numpy as np
 
-from conversion.contract import crop_and_resize
-from lerobot_autotraces.dataset_contract import to_frame
+from lerobot_autotraces.dataset_contract import crop_and_resize, to_frame
 from lerobot_autotraces.world.export import format_camera
 from lerobot_autotraces.world.render import Renderer
 from lerobot_autotraces.world.scenes import Scene

@@ -22,6 +22,7 @@ import draccus
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
+from ..camera import CameraModel
 from ..dataset_contract import read_navigation_metadata
 from .claims import ClaimSpec, check_claim, claims_table
 from .closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec, run_closed_loop
@@ -250,7 +251,7 @@ def _write_test_report(test: DatasetSpec, rows: list[dict], methods: list[Method
             raise RuntimeError(
                 f"{name} was evaluated on other samples of {test.name}; delete its eval folder."
             )
-    camera = (read_navigation_metadata(test.root) or {}).get("camera")
+    camera = CameraModel.from_navigation(read_navigation_metadata(test.root))
     dataset = LeRobotDataset(test.repo_id, root=test.root) if camera else None
     plot_cases(predictions, reference, list(cfg.horizons), out / "cases.png", camera=camera, dataset=dataset)
     return checked

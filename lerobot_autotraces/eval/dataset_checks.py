@@ -7,16 +7,15 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 
-from ..dataset_contract import NAVIGATION_METADATA
+from ..dataset_contract import ACTION_KEY, NAVIGATION_METADATA, STATE_KEY
 from .metrics import EvalError
 
-STATE_KEY, ACTION_KEY = "observation.state", "action"
 # Written by the converters (conversion/merge.py): one line per episode naming the recording it came from.
 EPISODE_SOURCES = Path("meta") / "episode_sources.jsonl"
 
 
 def history_length(meta: LeRobotDatasetMetadata) -> int:
-    return meta.features["observation.state"]["shape"][0] // 2 - 1
+    return meta.features[STATE_KEY]["shape"][0] // 2 - 1
 
 
 def dataset_history(meta: LeRobotDatasetMetadata, navigation: dict | None, root: str) -> int:

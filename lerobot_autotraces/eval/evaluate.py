@@ -23,7 +23,8 @@ from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.utils.collate import lerobot_collate_fn
 from tqdm import tqdm
 
-from ..dataset_contract import NAVIGATION_METADATA, read_navigation_metadata
+from ..camera import CameraModel
+from ..dataset_contract import ACTION_KEY, NAVIGATION_METADATA, STATE_KEY, read_navigation_metadata
 from ..geometry import compose_actions, split_state
 from .closed_loop import evaluate_closed_loop
 from .dataset_checks import (
@@ -50,7 +51,6 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_HORIZONS = (5, 8, 10)
 LONG_HORIZONS = (12, 15, 18, 20)
-STATE_KEY, ACTION_KEY = "observation.state", "action"
 METRICS_FILE = "metrics.json"
 
 
@@ -133,7 +133,7 @@ def _delta_timestamps(predictor: Predictor, meta: LeRobotDatasetMetadata, horizo
     if predictor.observation_delta_indices is not None:
         for key in (k for k in meta.features if k.startswith("observation.")):
             timestamps[key] = [d / meta.fps for d in predictor.observation_delta_indices]
-    timestamps["action"] = [k / meta.fps for k in range(horizon)]
+    timestamps[ACTION_KEY] = [k / meta.fps for k in range(horizon)]
     return timestamps
 
 
@@ -238,7 +238,7 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     latencies: list[float] = []
     predict_seconds, trajectories = 0.0, 0
     for batch in tqdm(loader, desc=f"eval {name}"):
-        truth = compose_actions(batch["action"].float())[..., :2].numpy()
+        truth = compose_actions(batch[ACTION_KEY].float())[..., :2].numpy()
         valid = (~batch["action_is_pad"].bool()).long().cumprod(dim=1).sum(dim=1).numpy()
         state = batch[STATE_KEY].float()
         state = state[:, -1] if state.dim() == 3 else state
@@ -312,7 +312,7 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
         }
     write_tables([metrics], out)
     np.savez_compressed(out / "predictions.npz", **arrays)
-    camera = (navigation or {}).get("camera")
+    camera = CameraModel.from_navigation(navigation)
     plot_cases({name: arrays}, arrays, horizons, out / "cases.png", camera=camera, dataset=dataset)
     plot_l2_against_horizon([metrics], out / "l2_vs_horizon.png")
     _write_atomic(out / METRICS_FILE, json.dumps(metrics, indent=2))

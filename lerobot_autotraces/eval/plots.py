@@ -8,7 +8,9 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ..camera import CameraModel  # noqa: E402
 from ..cot.meta_actions import dominant_motion, meta_actions  # noqa: E402
+from ..dataset_contract import IMAGE_KEY  # noqa: E402
 
 MOTIONS = ("straight", "left", "right", "zigzag")
 METHOD_COLOURS = ("tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
@@ -26,20 +28,12 @@ def choose_cases(truth: np.ndarray, valid: np.ndarray, horizon: int) -> dict[str
     return {m: best[m][1] for m in MOTIONS if m in best}
 
 
-def project(points: np.ndarray, camera: dict) -> np.ndarray:
-    """Ground points (x forward, y left, z = 0) -> pixels of a forward pinhole camera at `height_m`."""
-    ahead = points[points[:, 0] > 0.2]
-    u = camera["cx"] - camera["fx"] * ahead[:, 1] / ahead[:, 0]
-    v = camera["cy"] + camera["fy"] * camera["height_m"] / ahead[:, 0]
-    return np.stack([u, v], axis=1)
-
-
 def plot_cases(
     methods: dict[str, dict[str, np.ndarray]],
     reference: dict[str, np.ndarray],
     horizons: list[int],
     path: Path,
-    camera: dict | None = None,
+    camera: CameraModel | None = None,
     dataset=None,
 ) -> None:
     """History red, ground truth blue, one colour per method; a column per motion class."""
@@ -88,7 +82,7 @@ def plot_cases(
 
 
 def _draw_on_frame(ax, dataset, index, camera, reference, methods, i, horizon) -> None:
-    frame = dataset[index]["observation.images.front"]
+    frame = dataset[index][IMAGE_KEY]
     frame = frame[-1] if frame.ndim == 4 else frame
     ax.imshow(frame.permute(1, 2, 0).numpy())
     for points, colour in [
@@ -100,7 +94,7 @@ def _draw_on_frame(ax, dataset, index, camera, reference, methods, i, horizon) -
             if f"pred_{horizon}" in arrays
         ],
     ]:
-        pixels = project(points, camera)
+        pixels = camera.project_ahead(points, near_m=0.2)
         if len(pixels):
             ax.plot(pixels[:, 0], pixels[:, 1], "o-", color=colour, ms=2)
     ax.set_xlim(0, frame.shape[-1])

@@ -11,14 +11,12 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from lerobot.utils.import_utils import register_third_party_plugins
 
+from ..dataset_contract import ACTION_KEY, STATE_KEY
 from ..geometry import compose_actions
 from .baselines import BASELINES, baseline_prediction
 from .metrics import EvalError
 
 logger = logging.getLogger(__name__)
-
-ACTION_KEY = "action"
-STATE_KEY = "observation.state"
 
 
 @dataclass
@@ -57,7 +55,7 @@ class BaselinePredictor(Predictor):
         self.state_width = 2 * history_length + 2
 
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
-        state = batch["observation.state"].float().numpy()
+        state = batch[STATE_KEY].float().numpy()
         state = state[:, -1] if state.ndim == 3 else state
         size = state.shape[0]
         longest = baseline_prediction(self.name, state, self.history_length, max(horizons))
@@ -144,7 +142,7 @@ class PolicyPredictor(Predictor):
     def _predict_autotraces(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
         """AutoTraces is asked for each horizon in its prompt (one generation per horizon)."""
         out = {}
-        size = batch["observation.state"].shape[0]
+        size = batch[STATE_KEY].shape[0]
         for h in horizons:
             encoded = self.pre({**batch, "info": {"horizon": torch.full((size,), h)}})
             prediction = self.policy.predict_trajectory(encoded)

@@ -27,7 +27,12 @@ import draccus
 import numpy as np
 from tqdm import tqdm
 
-from conversion.raw_writers import encode_image, write_gnm_folder, write_recon_hdf5, write_scand_bag
+from lerobot_autotraces.world.raw_writers import (
+    encode_image,
+    write_gnm_folder,
+    write_recon_hdf5,
+    write_scand_bag,
+)
 
 from .render import Camera, Renderer
 from .scenes import FAMILIES, episode_scene

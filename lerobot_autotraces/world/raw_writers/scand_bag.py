@@ -8,7 +8,8 @@ import numpy as np
 from rosbags.rosbag1 import Writer
 from rosbags.typesys import Stores, get_typestore
 
-from ..scand import IMAGE_TYPE, MAIN_TOPICS, ODOM_TYPE
+from conversion.scand import IMAGE_TYPE, MAIN_TOPICS, ODOM_TYPE
+
 from .images import encode_image
 
 # A recorder stores messages a few milliseconds after their header stamp.
