@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import draccus
 import numpy as np
 
+from lerobot_autotraces.cli import command
 from lerobot_autotraces.sample_data import arc_path
 from lerobot_autotraces.world.raw_writers import write_scand_bag
 
@@ -73,6 +73,7 @@ def generate(cfg: BenchmarkConfig, raw: Path) -> None:
         print(f"wrote {path} ({path.stat().st_size / 1e6:.0f} MB)", flush=True)
 
 
+@command("convert_throughput")
 def main(cfg: BenchmarkConfig) -> None:
     raw, out = cfg.work_dir / "raw", cfg.work_dir / "out"
     generate(cfg, raw)
@@ -104,4 +105,4 @@ def main(cfg: BenchmarkConfig) -> None:
 
 
 if __name__ == "__main__":
-    main(draccus.parse(BenchmarkConfig))
+    main()

@@ -19,7 +19,6 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
 import torch
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.datasets.factory import resolve_delta_timestamps
@@ -29,6 +28,7 @@ from loop_timing import spread, timed_decode_calls
 
 from lerobot_autotraces import AutoTracesConfig
 from lerobot_autotraces.batch_keys import QUESTION_PREFIX
+from lerobot_autotraces.cli import command
 from lerobot_autotraces.geometry import compose_actions
 from lerobot_autotraces.processor_autotraces import AutoTracesPromptStep
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
@@ -174,7 +174,7 @@ def _print_spread(name: str, figure: dict[str, float]) -> None:
     )
 
 
-@draccus.wrap()
+@command("decoding")
 def main(cfg: DecodingConfig) -> None:
     torch.manual_seed(0)
     root = Path(tempfile.mkdtemp()) / "data"

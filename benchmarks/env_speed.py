@@ -13,16 +13,15 @@ import os
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")  # before numpy and torch load their thread pools
 
-import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
+from dataclasses import dataclass  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import cv2  # noqa: E402
 import numpy as np  # noqa: E402
-import torch  # noqa: E402
 
+from lerobot_autotraces.cli import command  # noqa: E402
 from lerobot_autotraces.envs import SocialNavEnv  # noqa: E402
 from lerobot_autotraces.world.scenes import FAMILIES  # noqa: E402
 
@@ -58,16 +57,20 @@ def measure(family: str, steps: int, seed: int) -> dict:
     }
 
 
-def main() -> None:
-    formatter = argparse.RawDescriptionHelpFormatter
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=formatter)
-    parser.add_argument("--families", default=",".join(FAMILIES))
-    parser.add_argument("--steps", type=int, default=300, help="timed steps per family")
-    parser.add_argument("--seed", type=int, default=1000)
-    parser.add_argument("--output", default="outputs/benchmarks/env_speed.json")
-    args = parser.parse_args()
-    torch.set_num_threads(1)
-    cv2.setNumThreads(1)
+@dataclass
+class EnvSpeedConfig:
+    # Scene families timed, comma-separated.
+    families: str = ",".join(FAMILIES)
+    # Timed steps per family.
+    steps: int = 300
+    # Seed of the first episode.
+    seed: int = 1000
+    # Where the JSON of the results is written.
+    output: str = "outputs/benchmarks/env_speed.json"
+
+
+@command("env_speed")
+def main(args: EnvSpeedConfig) -> None:
     families = [name.strip() for name in args.families.split(",") if name.strip()]
     per_family = {family: measure(family, args.steps, args.seed) for family in families}
     total_steps = sum(r["steps"] for r in per_family.values())

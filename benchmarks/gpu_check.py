@@ -22,7 +22,6 @@ from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
 import torch
 from decoding import build, decode, prompt_and_answers
 from lerobot.utils.collate import lerobot_collate_fn
@@ -30,6 +29,7 @@ from transformers import CLIPVisionConfig, LlamaConfig
 
 from lerobot_autotraces.backbones.llava import build_model, build_processor
 from lerobot_autotraces.backbones.tiny import VISION_CONFIG, tiny_tokenizer
+from lerobot_autotraces.cli import command, refuse
 from lerobot_autotraces.optim import bitsandbytes_usable
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
@@ -165,10 +165,10 @@ def decoding(cfg: GpuCheckConfig, root: Path, backbone: Path, repeats: int) -> d
     return results
 
 
-@draccus.wrap()
+@command("gpu_check")
 def main(cfg: GpuCheckConfig) -> None:
     if cfg.device.startswith("cuda") and not torch.cuda.is_available():
-        raise SystemExit("gpu_check: no CUDA device here; pass --device=cpu --shape=tiny to run it on a CPU.")
+        refuse("gpu_check", "no CUDA device here; pass --device=cpu --shape=tiny to run it on a CPU.")
     work = Path(cfg.work_dir or tempfile.mkdtemp(prefix="gpu_check_"))
     root = work / "data"
     if not root.exists():

@@ -13,9 +13,7 @@ import json
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import draccus
-from lerobot.utils.utils import init_logging
-
+from lerobot_autotraces.cli import command, refuse
 from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
 from lerobot_autotraces.eval.predictors import PolicyPredictor, load_policy_config
 
@@ -62,12 +60,11 @@ def run_variant(cfg: InferenceOptionsConfig, name: str) -> dict:
     return evaluate(eval_cfg, predictor)
 
 
-@draccus.wrap()
+@command("inference_options")
 def main(cfg: InferenceOptionsConfig) -> None:
-    init_logging()
     unknown = [name for name in cfg.variants if name not in VARIANTS]
     if unknown or cfg.variants[:1] != ["float32"]:
-        raise SystemExit(f"inference_options: --variants must start with float32, from {list(VARIANTS)}")
+        refuse("inference_options", f"--variants must start with float32, from {list(VARIANTS)}")
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = {}

@@ -24,13 +24,13 @@ from collections import defaultdict
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
 import torch
 from decoding import build, forced_logits
 from lerobot.datasets import LeRobotDataset
 from lerobot.utils.collate import lerobot_collate_fn
 from loop_timing import PartTimer
 
+from lerobot_autotraces.cli import command
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
 VARIANTS = {
@@ -110,7 +110,7 @@ def percentiles(values: list[float]) -> dict[str, float]:
     }
 
 
-@draccus.wrap()
+@command("replan_latency")
 def main(cfg: ReplanLatencyConfig) -> None:
     torch.manual_seed(0)
     root = Path(tempfile.mkdtemp()) / "data"

@@ -7,12 +7,12 @@ the plain backbone's forward + backward with the CE loss on the very same token 
 length, video and LoRA), so the difference is what the point modules cost.
 """
 
-import argparse
 import json
 import platform
 import statistics
 import tempfile
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import torch
@@ -20,6 +20,7 @@ import torch.nn.functional as F
 from decoding import build  # noqa: E402  (same folder)
 from lerobot.utils.collate import lerobot_collate_fn
 
+from lerobot_autotraces.cli import command
 from lerobot_autotraces.prompt import IGNORE_INDEX
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
@@ -57,15 +58,20 @@ def interleaved(first, second, repeats: int) -> tuple[list[float], list[float]]:
     return times
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(
-        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
-    )
-    parser.add_argument("--backbone", default="smollm2")
-    parser.add_argument("--batch_size", type=int, default=2)
-    parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--output", default="outputs/benchmarks/training_step.json")
-    args = parser.parse_args()
+@dataclass
+class TrainingStepConfig:
+    # Backbone of the policy (`smollm2`: the embedded default; `tiny`: the test model).
+    backbone: str = "smollm2"
+    # Samples per training step.
+    batch_size: int = 2
+    # Interleaved pairs of (AutoTraces step, plain-backbone step) timed.
+    repeats: int = 7
+    # Where the JSON of the results is written.
+    output: str = "outputs/benchmarks/training_step.json"
+
+
+@command("training_step")
+def main(args: TrainingStepConfig) -> None:
     torch.manual_seed(0)
     root = Path(tempfile.mkdtemp()) / "data"
     write_sample_dataset(SampleDataConfig(output_dir=root, episodes=2, frames=40, use_videos=False))

@@ -18,14 +18,13 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import draccus
 import numpy as np
 import torch
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 from lerobot.utils.collate import lerobot_collate_fn
-from lerobot.utils.utils import init_logging
 from loop_timing import PartTimer
 
+from lerobot_autotraces.cli import command, refuse
 from lerobot_autotraces.eval.predictors import PolicyPredictor
 
 
@@ -104,9 +103,8 @@ def measure(predictor: PolicyPredictor, dataset: LeRobotDataset, cfg: Trajectory
     return results
 
 
-@draccus.wrap()
+@command("trajectory_throughput")
 def main(cfg: TrajectoryThroughputConfig) -> None:
-    init_logging()
     torch.manual_seed(0)
     results: dict = {
         "machine": platform.processor() or platform.machine(),
@@ -120,9 +118,10 @@ def main(cfg: TrajectoryThroughputConfig) -> None:
     for mode, checkpoint in (("point", cfg.point_checkpoint), ("text", cfg.text_checkpoint)):
         predictor = PolicyPredictor(checkpoint)
         if predictor.config.trajectory_mode != mode:
-            raise SystemExit(
-                f"trajectory_throughput: --{mode}_checkpoint={checkpoint} is a "
-                f"{predictor.config.trajectory_mode!r} checkpoint, not {mode!r}"
+            refuse(
+                "trajectory_throughput",
+                f"--{mode}_checkpoint={checkpoint} is a {predictor.config.trajectory_mode!r} checkpoint, "
+                f"not {mode!r}",
             )
         deltas = predictor.observation_delta_indices or [0]
         timestamps = {

@@ -12,16 +12,15 @@ import json
 import logging
 import math
 import shutil
-import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import draccus
-from lerobot.utils.utils import init_logging
 from tqdm import tqdm
+
+from lerobot_autotraces.cli import command
 
 from . import output
 from .errors import ConversionError
@@ -275,23 +274,19 @@ def _log_report(cfg: ConvertConfig, report: dict[str, Any]) -> None:
     )
 
 
-def main(args: list[str] | None = None) -> None:
-    init_logging()
-    try:
-        cfg = draccus.parse(ConvertConfig, args=args)
-        if cfg.executor == "slurm":
-            from .datatrove_pipeline import submit_to_slurm
+@command("autotraces-convert", bad_input=(ConversionError,))
+def main(cfg: ConvertConfig) -> None:
+    if cfg.executor == "slurm":
+        from .datatrove_pipeline import submit_to_slurm
 
-            job_id = submit_to_slurm(cfg)
-            logger.info(
-                "Submitted Slurm job %s (aggregation, after the conversion tasks); the report will be %s",
-                job_id,
-                cfg.output_dir / output.REPORT_FILE,
-            )
-            return
-        report = convert(cfg)
-    except ConversionError as err:
-        sys.exit(f"autotraces-convert: {err}")
+        job_id = submit_to_slurm(cfg)
+        logger.info(
+            "Submitted Slurm job %s (aggregation, after the conversion tasks); the report will be %s",
+            job_id,
+            cfg.output_dir / output.REPORT_FILE,
+        )
+        return
+    report = convert(cfg)
     _log_report(cfg, report)
     if cfg.push_to_hub:
         for repo_id in push_splits(cfg.output_dir, report, cfg.private):

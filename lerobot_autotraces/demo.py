@@ -16,8 +16,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import draccus
-
+from .cli import command
 from .eval.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
 from .eval.claims import ClaimSpec
 from .eval.closed_loop_suite import ClosedLoopSpec
@@ -188,7 +187,6 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
 
 def run(cfg: DemoConfig) -> Path:
     """Run every stage (resuming finished ones) and write OUT/report.md."""
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     scale = QUICK if cfg.quick else FULL
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
     suite = demo_suite(cfg, scale)
@@ -196,7 +194,7 @@ def run(cfg: DemoConfig) -> Path:
     results = run_benchmark(suite)
     seconds = time.perf_counter() - start
     report = write_report(cfg, scale, suite, results, seconds)
-    logger.info("Report: %s", report)
+    logger.info("Done in %d min %d s. Report: %s", seconds // 60, seconds % 60, report.resolve())
     return report
 
 
@@ -293,7 +291,7 @@ def write_report(
     return report
 
 
-@draccus.wrap()
+@command("autotraces-demo", bad_input=(ValueError,))
 def main(cfg: DemoConfig) -> None:
     run(cfg)
 

@@ -12,11 +12,11 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
-import draccus
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
 from .camera import CameraModel
+from .cli import command
 from .dataset_contract import (
     ACTION_KEY,
     IMAGE_KEY,
@@ -133,9 +133,8 @@ def write_sample_dataset(cfg: SampleDataConfig) -> LeRobotDataset:
     return dataset
 
 
-@draccus.wrap()
+@command("autotraces-sample-data", bad_input=(FileExistsError, ValueError))
 def main(cfg: SampleDataConfig) -> None:
-    logging.basicConfig(level=logging.INFO)
     dataset = write_sample_dataset(cfg)
     logger.info(
         "Wrote %d episodes, %d frames to %s", dataset.num_episodes, dataset.num_frames, cfg.output_dir

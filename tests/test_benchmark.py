@@ -11,6 +11,7 @@ import pytest
 from lerobot_autotraces.eval.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark
 from lerobot_autotraces.eval.claims import ClaimSpec
 from lerobot_autotraces.eval.closed_loop_suite import ClosedLoopSpec
+from lerobot_autotraces.eval.training_runs import logged_step
 
 from .lerobot_cli import TRAIN_ARGS
 from .policy_helpers import TINY_ACT_ARGS
@@ -160,3 +161,9 @@ def test_a_finished_run_is_not_reused_for_other_arguments(tmp_path):
     _check_same_arguments("point", ["--steps=2", "--policy.optimizer_lr=0.001"], run_dir)  # same: reused
     with pytest.raises(RuntimeError, match="trained with other arguments"):
         _check_same_arguments("point", ["--steps=2", "--policy.optimizer_lr=0.0003"], run_dir)
+
+
+def test_the_training_progress_bar_reads_lerobot_train_s_step_counter():
+    assert logged_step("INFO 2026-12-15 train.py:412 step:20 smpl:40 ep:1 epch:0.56 loss:0.93") == 20
+    assert logged_step("step:1K smpl:2K loss:0.1") == 1000 and logged_step("step:2.5K") == 2500
+    assert logged_step("Creating dataset; no counter here") is None

@@ -35,6 +35,7 @@ from lerobot_autotraces.geometry import compose_actions
 from lerobot_autotraces.world.raw_writers import write_gnm_folder, write_recon_hdf5, write_scand_bag
 
 from .episode_checks import assert_actions_reach_next_poses, episode_sources, final_poses, raw_odometry
+from .refusals import refusal
 
 BIN = Path(sys.executable).parent
 SAMPLING = SamplingSettings(fps=1, pair_tolerance_s=0.1, max_speed_mps=5.0)
@@ -486,14 +487,11 @@ def test_recon_and_gostanford_files_convert(tmp_path):
         )
 
 
-def test_cli_fails_with_a_one_line_message(tmp_path):
+def test_cli_fails_with_a_one_line_message(tmp_path, capsys):
     (tmp_path / "bad.bag").write_bytes(b"#ROSBAG V2.0\n garbage")
-    with pytest.raises(SystemExit) as exit_info:
-        main(
-            ["--source=scand", f"--raw_dir={tmp_path}", f"--output_dir={tmp_path / 'out'}", "--on_error=fail"]
-        )
-    message = str(exit_info.value.code)
-    assert message.startswith("autotraces-convert: ") and "bad" in message and "\n" not in message
+    args = ["--source=scand", f"--raw_dir={tmp_path}", f"--output_dir={tmp_path / 'out'}", "--on_error=fail"]
+    message = refusal(capsys, main, args)
+    assert message.startswith("autotraces-convert: ") and "bad" in message
 
 
 def test_lerobot_train_act_on_a_converted_video_dataset(tmp_path):
@@ -523,7 +521,9 @@ def test_lerobot_train_act_on_a_converted_video_dataset(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
 
 
-def test_push_to_hub_pushes_each_split_with_lerobots_push_and_the_autotraces_card(tmp_path, monkeypatch):
+def test_push_to_hub_pushes_each_split_with_lerobots_push_and_the_autotraces_card(
+    tmp_path, monkeypatch, capsys
+):
     """The network boundary is replaced: the Hub API calls record the commits they would make."""
     import huggingface_hub
     import huggingface_hub.repocard
@@ -547,8 +547,7 @@ def test_push_to_hub_pushes_each_split_with_lerobots_push_and_the_autotraces_car
     for i in range(2):
         write_gnm_folder(tmp_path / "raw" / f"walk{i}", line(t)[:, :2], line(t)[:, 2], images)
     args = ["--source=gnm", f"--raw_dir={tmp_path / 'raw'}", f"--output_dir={tmp_path / 'out'}"]
-    with pytest.raises(SystemExit, match="needs --repo_id"):
-        main([*args, "--push_to_hub=true"])
+    assert "needs --repo_id" in refusal(capsys, main, [*args, "--push_to_hub=true"])
     main([*args, "--push_to_hub=true", "--repo_id=someone/walks", "--test_fraction=0.5", "--val_fraction=0"])
     assert set(uploads) == {"someone/walks_train", "someone/walks_test"}
     assert "meta/navigation.json" in uploads["someone/walks_train"]

@@ -19,6 +19,7 @@ from conversion.errors import ConversionError
 from lerobot_autotraces.world import WorldConfig, generate
 
 from .episode_checks import episode_sources
+from .refusals import refusal
 
 
 @pytest.fixture(scope="module")
@@ -196,6 +197,9 @@ def test_slurm_submits_conversion_then_aggregation_and_its_jobs_write_the_output
     assert_same_conversion(tmp_path / "local", out)
 
 
-def test_slurm_needs_a_partition(tmp_path):
-    with pytest.raises(SystemExit, match="autotraces-convert: --executor=slurm needs --slurm.partition"):
-        main(["--source=scand", f"--raw_dir={tmp_path}", "--output_dir=o", "--executor=slurm"])
+def test_slurm_needs_a_partition(tmp_path, capsys):
+    args = ["--source=scand", f"--raw_dir={tmp_path}", "--output_dir=o", "--executor=slurm"]
+    assert (
+        refusal(capsys, main, args)
+        == "autotraces-convert: --executor=slurm needs --slurm.partition=<partition>"
+    )

@@ -40,6 +40,7 @@ from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_datase
 from lerobot_autotraces.world.raw_writers import write_gnm_folder
 
 from .policy_helpers import build
+from .refusals import refusal
 
 BIN = Path(sys.executable).parent
 
@@ -274,7 +275,7 @@ def test_non_finite_inputs_are_refused_naming_frame_episode_and_key(
     assert ok["horizons"]["5"]["n"] >= 1
 
 
-def test_main_exits_with_one_line_naming_the_frame(sample_dataset_root, tmp_path, monkeypatch):
+def test_main_exits_with_one_line_naming_the_frame(sample_dataset_root, tmp_path, monkeypatch, capsys):
     root = tmp_path / "bad"
     shutil.copytree(sample_dataset_root, root)
     _set_value(str(root), "observation.state", 30, float("nan"))
@@ -285,10 +286,8 @@ def test_main_exits_with_one_line_naming_the_frame(sample_dataset_root, tmp_path
         f"--output_dir={tmp_path}",
     ]
     monkeypatch.setattr(sys, "argv", args)
-    with pytest.raises(SystemExit) as stop:
-        main()
-    assert isinstance(stop.value.code, str)  # printed as one line, exit status 1
-    assert stop.value.code.startswith("autotraces-eval: 'observation.state' of dataset frame 30 (episode 1)")
+    message = refusal(capsys, main)
+    assert message.startswith("autotraces-eval: 'observation.state' of dataset frame 30 (episode 1)")
 
 
 @pytest.fixture(scope="module")

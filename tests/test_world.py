@@ -30,6 +30,7 @@ from lerobot_autotraces.world.scenes import PedestrianSpec
 from lerobot_autotraces.world.shapes import Obstacle, ObstacleField, box
 
 from .episode_checks import assert_actions_reach_next_poses, final_poses, raw_odometry
+from .refusals import refusal
 
 GREY, RED = (170, 170, 165), (220, 30, 30)
 SHORT = SimulationSettings(max_duration_s=12.0)
@@ -287,19 +288,17 @@ def test_cli(tmp_path, capsys):
     args = [f"--output_dir={out}", "--format=gnm", "--episodes=1", "--families=office", "--max_duration_s=2"]
     main(args)
     assert json.loads((out / MANIFEST).read_text())["files"][0]["family"] == "office"
-    with pytest.raises(SystemExit, match="not empty"):
-        main(args)
+    assert "not empty" in refusal(capsys, main, args)
     main(args + ["--overwrite=true", "--image_size=320x240"])
     assert GnmTrajectory(out / "office_00000", 4.0).load_images([0])[0].shape == (240, 320, 3)
     foreign = tmp_path / "foreign"
     (foreign / "keep").mkdir(parents=True)
-    with pytest.raises(SystemExit, match="not written by autotraces-world"):
-        main([f"--output_dir={foreign}", "--overwrite=true"])
+    assert "not written by autotraces-world" in refusal(
+        capsys, main, [f"--output_dir={foreign}", "--overwrite=true"]
+    )
     assert (foreign / "keep").is_dir()
-    with pytest.raises(SystemExit, match="unknown"):
-        main([f"--output_dir={tmp_path / 'x'}", "--families=corridor,beach"])
-    with pytest.raises(SystemExit, match="camera_fps"):
-        main([f"--output_dir={tmp_path / 'x'}", "--camera_fps=3"])
+    assert "unknown" in refusal(capsys, main, [f"--output_dir={tmp_path / 'x'}", "--families=corridor,beach"])
+    assert "camera_fps" in refusal(capsys, main, [f"--output_dir={tmp_path / 'x'}", "--camera_fps=3"])
 
 
 @pytest.mark.parametrize("fmt", ["scand", "recon", "gnm"])

@@ -30,11 +30,10 @@ from pathlib import Path
 from pprint import pformat
 from typing import Any, Literal
 
-import draccus
-from lerobot.utils.utils import init_logging
 from tqdm import tqdm
 
 from ..camera import CameraConfig, resolve_camera
+from ..cli import command, refuse
 from ..dataset_contract import read_navigation_metadata
 from ..rationale import COT_STYLE
 from .backends import (
@@ -271,15 +270,16 @@ def run(cfg: AnnotateConfig) -> dict[str, Any]:
     return report
 
 
-@draccus.wrap()
+@command("autotraces-annotate")
 def main(cfg: AnnotateConfig) -> None:
-    init_logging()
     logger.info(pformat(asdict(cfg)))
     try:
         report = run(cfg)
     except BackendUnusable as error:
-        logger.error("%s. Finished samples are kept in the cache; fix the backend and rerun.", error)
-        sys.exit(2)
+        refuse(
+            "autotraces-annotate",
+            f"{error}. Finished samples are kept in the cache; fix the backend and rerun.",
+        )
     logger.info(
         "%d/%d frames have a rationale (%d from the cache), %d failed, %d+%d tokens, %.1f s; report: %s",
         report["done"],

@@ -18,11 +18,11 @@ import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import draccus
 import numpy as np
 from lerobot.datasets import LeRobotDataset
 
 from ..camera import CameraModel
+from ..cli import command
 from ..dataset_contract import read_navigation_metadata
 from .claims import ClaimSpec, check_claim, claims_table
 from .closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec, run_closed_loop
@@ -292,9 +292,8 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
     return results
 
 
-@draccus.wrap()
+@command("autotraces-benchmark", bad_input=(ValueError,))
 def main(cfg: BenchmarkConfig) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
     results = run_benchmark(cfg)
     for test, rows in results.items():
         logger.info(

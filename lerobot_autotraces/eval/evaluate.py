@@ -11,12 +11,10 @@ Writes OUT/metrics.md, OUT/metrics.csv, OUT/predictions.npz and plots, then OUT/
 import json
 import logging
 import os
-import sys
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import draccus
 import numpy as np
 import torch
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
@@ -24,6 +22,7 @@ from lerobot.utils.collate import lerobot_collate_fn
 from tqdm import tqdm
 
 from ..camera import CameraModel
+from ..cli import command
 from ..dataset_contract import ACTION_KEY, NAVIGATION_METADATA, STATE_KEY, read_navigation_metadata
 from ..geometry import compose_actions, split_state
 from .closed_loop import evaluate_closed_loop
@@ -328,16 +327,12 @@ def _log_closed_loop(result: dict) -> None:
         logger.info("%s: %+.4f %s: %s", name, difference, diff["difference_ci"], diff["verdict"])
 
 
-@draccus.wrap()
+@command("autotraces-eval", bad_input=(EvalError,))
 def main(cfg: EvalConfig) -> None:
-    logging.basicConfig(level=logging.INFO)
-    try:
-        if cfg.closed_loop:
-            _log_closed_loop(evaluate_closed_loop(cfg))
-            return
-        metrics = evaluate(cfg)
-    except EvalError as err:
-        sys.exit(f"autotraces-eval: {err}")
+    if cfg.closed_loop:
+        _log_closed_loop(evaluate_closed_loop(cfg))
+        return
+    metrics = evaluate(cfg)
     for h, row in metrics["horizons"].items():
         logger.info(
             "T=%s  L2=%s %s  L1=%s  IEAcc=%s  n=%d (%s recordings)",

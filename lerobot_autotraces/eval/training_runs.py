@@ -11,6 +11,7 @@ from pathlib import Path
 
 from lerobot.configs.train import TRAIN_CONFIG_NAME
 from lerobot.utils.constants import TRAINING_STEP
+from tqdm import tqdm
 
 logger = logging.getLogger(__name__)
 
@@ -70,14 +71,40 @@ def _configured_steps(train_args: list[str], run_dir: Path) -> int:
     return int(json.loads(train_config.read_text())["steps"])
 
 
-def _run_lerobot_train(name: str, args: list[str], log: Path) -> None:
+# lerobot-train's log lines carry `step:<n>` (1K = 1000, as LeRobot's MetricsTracker prints it).
+_LOGGED_STEP = re.compile(r"\bstep:(\d+(?:\.\d+)?)([KMB]?)\b")
+_SUFFIXES = {"": 1, "K": 1e3, "M": 1e6, "B": 1e9}
+
+
+def logged_step(line: str) -> int | None:
+    """The training step a lerobot-train log line reports, if it reports one."""
+    match = _LOGGED_STEP.search(line)
+    return None if match is None else int(float(match.group(1)) * _SUFFIXES[match.group(2)])
+
+
+def _run_lerobot_train(name: str, args: list[str], log: Path, steps: int | None, start: int = 0) -> None:
+    """Stock lerobot-train with its whole output in `log` and, on the console, a progress bar of its steps."""
     command = [str(Path(sys.executable).parent / "lerobot-train"), *args]
-    logger.info("%s: %s", name, " ".join(command))
+    logger.info(
+        "%s: training%s with lerobot-train; its log: %s", name, f" to step {steps}" if steps else "", log
+    )
+    logger.debug("%s: %s", name, " ".join(command))
     log.parent.mkdir(parents=True, exist_ok=True)
-    with open(log, "a") as out:
-        result = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT, env=dict(os.environ))
-    if result.returncode != 0:
-        raise RuntimeError(f"Training {name} failed (exit {result.returncode}); see {log}.")
+    with (
+        open(log, "a") as out,
+        tqdm(total=steps, initial=start, desc=name, unit="step", dynamic_ncols=True) as bar,
+        subprocess.Popen(
+            command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ)
+        ) as process,
+    ):
+        for line in process.stdout:
+            out.write(line)
+            step = logged_step(line)
+            if step is not None and step > bar.n:
+                bar.update(step - bar.n)
+        returncode = process.wait()
+    if returncode != 0:
+        raise RuntimeError(f"Training {name} failed (exit {returncode}); see {log}.")
 
 
 def _check_same_arguments(name: str, args: list[str], run_dir: Path) -> None:
@@ -115,7 +142,8 @@ def train_method(
             return last_checkpoint(run_dir)
         logger.info("%s: resuming the run in %s at step %d of %d", name, run_dir, step, target)
         train_config = last_checkpoint(run_dir) / TRAIN_CONFIG_NAME
-        _run_lerobot_train(name, [f"--config_path={train_config}", "--resume=true", f"--steps={target}"], log)
+        resume = [f"--config_path={train_config}", "--resume=true", f"--steps={target}"]
+        _run_lerobot_train(name, resume, log, target, start=step)
     else:
         if run_dir.exists():
             # Killed before its first checkpoint: lerobot-train refuses an existing output dir.
@@ -128,7 +156,8 @@ def train_method(
             f"--dataset.root={dataset_root}",
             f"--output_dir={run_dir}",
         ]
-        _run_lerobot_train(name, args, log)
+        steps = next((int(a.split("=", 1)[1]) for a in train_args if a.startswith("--steps=")), None)
+        _run_lerobot_train(name, args, log, steps)
         target = _configured_steps(train_args, run_dir) if _saved_step(run_dir) is not None else None
     step = _saved_step(run_dir)
     if step is None or target is None or step < target:

@@ -15,7 +15,6 @@ import logging
 import multiprocessing
 import os
 import shutil
-import sys
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
@@ -23,7 +22,6 @@ from pathlib import Path
 from typing import Any, Literal
 
 import cv2
-import draccus
 import numpy as np
 from tqdm import tqdm
 
@@ -34,6 +32,7 @@ from lerobot_autotraces.world.raw_writers import (
     write_scand_bag,
 )
 
+from ..cli import command
 from .render import Camera, Renderer
 from .scenes import FAMILIES, episode_scene
 from .simulate import Episode, SimulationSettings, simulate
@@ -299,13 +298,9 @@ def generate(cfg: WorldConfig) -> dict[str, Any]:
     return manifest
 
 
-def main(args: list[str] | None = None) -> None:
-    logging.basicConfig(level=logging.INFO, format="%(levelname)s %(name)s: %(message)s")
-    try:
-        cfg = draccus.parse(WorldConfig, args=args)
-        generate(cfg)
-    except WorldError as err:
-        sys.exit(f"autotraces-world: {err}")
+@command("autotraces-world", bad_input=(WorldError,))
+def main(cfg: WorldConfig) -> None:
+    generate(cfg)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,47 @@
+"""The one convention of every `autotraces-*` command and `benchmarks/` script.
+
+A dataclass config parsed by draccus as LeRobot's scripts parse theirs (`--key=value`, nested
+`--a.b=value`, `--config_path=FILE`), LeRobot's `init_logging`, and one error format: bad input ends the
+command with `autotraces-X: <what is wrong and how to fix it>` on stderr and exit status 2, never a
+traceback. Anything else is a bug and keeps its traceback.
+"""
+
+import functools
+import sys
+import typing
+from collections.abc import Callable
+from typing import Any, NoReturn
+
+import draccus
+from lerobot.utils.utils import init_logging
+
+BAD_INPUT_EXIT_STATUS = 2
+
+
+def refuse(command: str, problem: object) -> NoReturn:
+    """End `command` for bad input: one line naming the problem, exit status 2."""
+    print(f"{command}: {problem}", file=sys.stderr, flush=True)
+    raise SystemExit(BAD_INPUT_EXIT_STATUS)
+
+
+def command(name: str, bad_input: tuple[type[BaseException], ...] = ()) -> Callable:
+    """Turn `main(cfg: SomeConfig)` into the command `name`: `main(args=None)` parses `args` (default:
+    the command line) into SomeConfig and runs it; the `bad_input` exceptions (raised while parsing or
+    running) end it through `refuse`."""
+
+    def decorate(body: Callable[[Any], Any]) -> Callable[[list[str] | None], Any]:
+        hints = typing.get_type_hints(body)
+        config_class = hints[next(iter(k for k in hints if k != "return"))]
+
+        @functools.wraps(body)
+        def main(args: list[str] | None = None) -> Any:
+            init_logging()
+            try:
+                cfg = draccus.parse(config_class, args=args)
+                return body(cfg)
+            except bad_input as err:
+                refuse(name, err)
+
+        return main
+
+    return decorate
