@@ -8,7 +8,7 @@ from transformers import PreTrainedTokenizerBase
 
 from .point_modules import answer_point_times
 from .text_trajectory import format_point, format_trajectory
-from .tokenization import POINT_END_TOKEN, POINT_START_TOKEN, POINT_TOKEN, TrajectoryTokenIds
+from .tokenization import POINT_TOKEN, TrajectoryTokenIds
 
 IGNORE_INDEX = -100
 RATIONALE_REQUEST = "Describe the obstacles, people and free space, then the action the robot should take."
@@ -71,6 +71,12 @@ class PromptBuilder:
     def _tokens(self, text: str, *, add_special_tokens: bool = False) -> list[int]:
         return self.tokenizer(text, add_special_tokens=add_special_tokens)["input_ids"]
 
+    def _point_answer(self, points: int) -> list[int]:
+        """`<point_start> <point>xN <point_end>` as ids, not text: no tokenizer (byte-level BPE, or
+        SentencePiece with its `▁` word boundaries) can slip a piece between them."""
+        ids = self.token_ids
+        return [ids.start] + [ids.point] * points + [ids.end]
+
     def _prompt_ids(self, text: str) -> list[int]:
         ids = self._tokens(text, add_special_tokens=True)
         if ids.count(self.video_token_id) != 1:
@@ -102,12 +108,12 @@ class PromptBuilder:
             if rationale is not None:
                 answer = self._tokens(" " + rationale.strip()) + [self.tokenizer.eos_token_id]
         elif self.mode == "fixed":
-            answer = self._tokens(POINT_START_TOKEN + POINT_TOKEN * self.max_horizon + POINT_END_TOKEN)
+            answer = self._point_answer(self.max_horizon)
         elif future is not None:
             if self.mode == "text":
                 answer = self._tokens(" " + format_trajectory(future, self.decimals))
             else:
-                answer = self._tokens(POINT_START_TOKEN + POINT_TOKEN * len(future) + POINT_END_TOKEN)
+                answer = self._point_answer(len(future))
                 answer_points = list(future)
             answer = answer + [self.tokenizer.eos_token_id]
 
