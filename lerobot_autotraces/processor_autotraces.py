@@ -30,6 +30,7 @@ from .batch_keys import (
     RATIONALE_QUESTION_PREFIX,
     TRAJECTORY_PREFIX,
 )
+from .chat_format import video_chat_template
 from .configuration_autotraces import AutoTracesConfig
 from .dataset_contract import ACTION_KEY, IMAGE_KEY, STATE_KEY
 from .finite_inputs import check_finite
@@ -146,6 +147,7 @@ class AutoTracesPromptStep(ProcessorStep):
             video_fps=self.video_fps,
             waypoint_spacing_s=self.waypoint_spacing_s,
             max_horizon=self.max_horizon,
+            chat_template=video_chat_template(processor),
             decimals=self.text_decimals,
         )
 

@@ -6,6 +6,7 @@ import torch
 from torch import Tensor
 from transformers import PreTrainedTokenizerBase
 
+from .chat_format import LLAVA_NEXT_VIDEO_TEMPLATE, render_question
 from .point_modules import answer_point_times
 from .text_trajectory import format_point, format_trajectory
 from .tokenization import POINT_TOKEN, TrajectoryTokenIds
@@ -49,6 +50,8 @@ class PromptBuilder:
     video_fps: float
     waypoint_spacing_s: float
     max_horizon: int
+    # Jinja chat template the question is rendered with (chat_format.video_chat_template).
+    chat_template: str = LLAVA_NEXT_VIDEO_TEMPLATE
     decimals: int = 2
 
     def _points_text(self, points: Tensor) -> str:
@@ -58,12 +61,13 @@ class PromptBuilder:
 
     def _question(self, task: str, history: Tensor, goal: Tensor, request: str) -> str:
         goal_text = format_point(goal, self.decimals) if self.mode == "text" else POINT_TOKEN
-        return (
-            f"USER: {self.video_token}\n{task}\n"
+        text = (
+            f"{task}\n"
             f"The video has {self.video_frames} frames at {self.video_fps:g} fps and ends now.\n"
             f"Past {len(history)} waypoints (metres, x forward, y left): {self._points_text(history)}\n"
-            f"Goal: {goal_text}\n{request} ASSISTANT:"
+            f"Goal: {goal_text}\n{request}"
         )
+        return render_question(self.tokenizer, self.chat_template, text)
 
     def trajectory_request(self, horizon: int) -> str:
         return f"Predict the next {horizon} waypoints, one every {self.waypoint_spacing_s:g} s."

@@ -8,15 +8,8 @@ import time
 import pytest
 import torch
 from transformers import (
-    CLIPVisionConfig,
     LlamaConfig,
     LlamaForCausalLM,
-    LlavaOnevisionConfig,
-    LlavaOnevisionForConditionalGeneration,
-    LlavaOnevisionImageProcessor,
-    LlavaOnevisionProcessor,
-    LlavaOnevisionVideoProcessor,
-    Qwen2Config,
     Qwen2VLConfig,
 )
 
@@ -24,6 +17,8 @@ from lerobot_autotraces.backbones import Backbone, load_backbone, load_processor
 from lerobot_autotraces.backbones import smollm2 as smollm2_module
 from lerobot_autotraces.backbones import tiny as tiny_module
 from lerobot_autotraces.backbones.llava import MEDIA_TOKENS
+
+from .tiny_backbones import save_tiny_onevision
 
 PROMPTS = ["The robot sees <video> and predicts 5 waypoints.", "<video> History: (0.0, 0.0), (-0.5, 0.1)"]
 
@@ -119,29 +114,7 @@ def test_local_directory_round_trip(tiny, tmp_path):
 
 def test_llava_onevision_directory(tmp_path):
     """OneVision pools by bilinear resize and closes each clip with image_newline: one more row per clip."""
-    tokenizer = tiny_module.tiny_tokenizer()
-    tokenizer.add_tokens(list(MEDIA_TOKENS), special_tokens=True)
-    size = {"height": 56, "width": 56}
-    processor = LlavaOnevisionProcessor(
-        image_processor=LlavaOnevisionImageProcessor(size=size, image_grid_pinpoints=[[56, 56]]),
-        tokenizer=tokenizer,
-        video_processor=LlavaOnevisionVideoProcessor(size=size),
-        num_image_tokens=16,
-        vision_feature_select_strategy="default",
-    )
-    text = Qwen2Config(hidden_size=64, intermediate_size=128, num_hidden_layers=2, num_attention_heads=4)
-    text.vocab_size, text.num_key_value_heads = len(tokenizer), 2
-    config = LlavaOnevisionConfig(
-        vision_config=CLIPVisionConfig(**tiny_module.VISION_CONFIG),
-        text_config=text,
-        video_token_index=processor.video_token_id,
-        image_token_index=processor.image_token_id,
-        vision_feature_layer=-2,
-        vision_feature_select_strategy="default",
-        image_grid_pinpoints=[[56, 56]],
-    )
-    LlavaOnevisionForConditionalGeneration(config).save_pretrained(tmp_path)
-    processor.save_pretrained(tmp_path)
+    save_tiny_onevision(tmp_path)
 
     backbone = load_backbone(str(tmp_path), local_files_only=True)
     video = torch.rand(2, 3, 3, 120, 160)
