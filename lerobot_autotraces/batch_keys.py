@@ -11,6 +11,8 @@ INDEX_KEY = "autotraces.index"
 # The prompt step's settings, sent with every batch: the policy refuses prompts its config did not ask for.
 PROMPT_SETTINGS_KEY = "autotraces.prompt_settings"
 RATIONALE_KEY = "autotraces_rationale"
+# Root of the dataset whose rationales the batch carries (the policy checks it trains on that dataset).
+RATIONALE_SOURCE_KEY = "autotraces.rationale_source"
 # Per-sample horizon a caller asks for at inference, passed as batch["info"]["horizon"]
 # (LeRobot keeps `info` through the pipeline but drops unknown top-level keys).
 HORIZON_KEY = "horizon"

@@ -18,6 +18,7 @@ from .batch_keys import (
     QUESTION_PREFIX,
     RATIONALE_PREFIX,
     RATIONALE_QUESTION_PREFIX,
+    RATIONALE_SOURCE_KEY,
     TRAJECTORY_PREFIX,
 )
 from .checkpoint_files import (
@@ -37,7 +38,6 @@ from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
 from .prompt import IGNORE_INDEX
 from .prompt_settings import check_prompt_settings
-from .rationale import set_training_dataset_root
 from .text_trajectory import parse_trajectory
 from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
 
@@ -99,8 +99,9 @@ class AutoTracesPolicy(PreTrainedPolicy):
         super().__init__(config)
         config.validate_features()
         apply_dataset_metadata(config, dataset_meta)
-        if getattr(dataset_meta, "root", None) is not None:
-            set_training_dataset_root(dataset_meta.root)
+        root = getattr(dataset_meta, "root", None)
+        # The dataset this policy is built to train on: stage-1 rationales must come from it.
+        self._training_root = None if root is None else Path(root).resolve()
         self.config = config
         backbone = load_backbone(
             config.backbone,
@@ -292,6 +293,14 @@ class AutoTracesPolicy(PreTrainedPolicy):
                 "Stage 1 trains on chain-of-thought rationales, and this batch has none: the dataset has no "
                 f"'{self.config.rationale_style}' rows in its language columns. Annotate it first "
                 "(autotraces-annotate)."
+            )
+        source = batch.get(RATIONALE_SOURCE_KEY)
+        if source is not None and self._training_root is not None and Path(source) != self._training_root:
+            raise ValueError(
+                f"This batch's rationales were read from {source}, but the policy trains on "
+                f"{self._training_root}: its preprocessor came with a checkpoint made on another dataset. "
+                "Start the run with --policy.type=autotraces --policy.init_checkpoint=CHECKPOINT (it builds "
+                "a preprocessor for this dataset) instead of --policy.path=CHECKPOINT."
             )
         inputs = self._model_inputs(batch, RATIONALE_PREFIX)
         missing = ~inputs["present"].bool()

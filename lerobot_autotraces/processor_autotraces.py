@@ -28,6 +28,7 @@ from .batch_keys import (
     RATIONALE_KEY,
     RATIONALE_PREFIX,
     RATIONALE_QUESTION_PREFIX,
+    RATIONALE_SOURCE_KEY,
     TRAJECTORY_PREFIX,
 )
 from .chat_format import video_chat_template
@@ -37,7 +38,7 @@ from .finite_inputs import check_finite
 from .geometry import compose_actions, split_state
 from .prompt import PromptBuilder
 from .prompt_settings import prompt_settings
-from .rationale import batch_rationales, load_rationale_table, training_dataset_root
+from .rationale import batch_rationales, load_rationale_table
 from .tokenization import add_trajectory_tokens
 
 logger = logging.getLogger(__name__)
@@ -63,18 +64,10 @@ class AutoTracesRationaleStep(ProcessorStep):
             self.dataset_root = str(Path(self.dataset_root).resolve())
 
     def _lookup_table(self) -> dict[int, str]:
-        """Loaded on first use: from the dataset being trained on in this process when it holds rationales,
-        else from the saved root (a process that built policies on other datasets keeps this step's own)."""
+        """Loaded on first use from `dataset_root`; the policy checks it is the dataset it trains on."""
         if self._table is None:
-            trained_on = training_dataset_root()
-            table = load_rationale_table(trained_on, self.style) if trained_on and trained_on.is_dir() else {}
-            if table and str(trained_on) != self.dataset_root:
-                logger.info("Rationales are read from %s (the dataset being trained on).", trained_on)
-                self.dataset_root = str(trained_on)
-            elif not table and self.dataset_root and Path(self.dataset_root) != trained_on:
-                saved = Path(self.dataset_root)
-                table = load_rationale_table(saved, self.style) if saved.is_dir() else {}
-            self._table = table
+            root = Path(self.dataset_root) if self.dataset_root else None
+            self._table = load_rationale_table(root, self.style) if root and root.is_dir() else {}
         return self._table
 
     def __call__(self, transition: EnvTransition) -> EnvTransition:
@@ -87,6 +80,7 @@ class AutoTracesRationaleStep(ProcessorStep):
             rationales = batch_rationales(events, persistent, self.style, batch_size)
         elif isinstance(index, Tensor) and self._lookup_table():
             rationales = [self._table.get(int(i)) for i in index.flatten().tolist()]
+            data[RATIONALE_SOURCE_KEY] = self.dataset_root
         else:
             return transition
         data[RATIONALE_KEY] = rationales

@@ -10,7 +10,8 @@ COT_STYLE = "cot"
 
 
 def register_cot_style(style: str = COT_STYLE) -> None:
-    """Declare the rationale style as a per-frame event style, so LeRobot's writers and readers accept it."""
+    """Declare the rationale style as a per-frame event style, so LeRobot's language writer accepts it
+    (LeRobot's extension point; called by the writer when it writes, not at import)."""
     language.EXTENDED_STYLES.add(style)
     language.STYLE_REGISTRY.add(style)
     language.EVENT_ONLY_STYLES.add(style)
@@ -64,21 +65,3 @@ def load_rationale_table(root: str | Path, style: str) -> dict[int, str]:
             if text:
                 table[int(row["index"])] = text
     return table
-
-
-# Root of the dataset the policy in this process trains on (set by the policy from lerobot-train's
-# dataset metadata). A preprocessor reloaded from a checkpoint (`--policy.path`) keeps the dataset
-# root saved with it; this lets it read the rationales of the dataset actually being trained on.
-_training_dataset_root: Path | None = None
-
-
-def set_training_dataset_root(root: str | Path) -> None:
-    global _training_dataset_root
-    _training_dataset_root = Path(root).resolve()
-
-
-def training_dataset_root() -> Path | None:
-    return _training_dataset_root
-
-
-register_cot_style()

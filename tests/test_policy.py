@@ -357,7 +357,6 @@ def test_rationales_are_looked_up_by_frame_index(tmp_path, monkeypatch):
         pa.table({"index": [0, 1, 2], "language_events": rows}), tmp_path / "data/chunk-000/file-000.parquet"
     )
     assert load_rationale_table(tmp_path, "cot") == {0: "first", 2: "third"}
-    monkeypatch.setattr("lerobot_autotraces.rationale._training_dataset_root", None)  # no policy trains here
     step = AutoTracesRationaleStep(dataset_root=str(tmp_path))
     from lerobot.processor import TransitionKey
     from lerobot.processor.converters import create_transition
@@ -366,24 +365,22 @@ def test_rationales_are_looked_up_by_frame_index(tmp_path, monkeypatch):
     assert out[TransitionKey.COMPLEMENTARY_DATA][RATIONALE_KEY] == ["third", None, "first"]
 
 
-def test_the_dataset_being_trained_on_wins_over_the_saved_root(tmp_path, monkeypatch):
-    """A stage-1 checkpoint's preprocessor, reloaded for a run on another dataset, reads the new one."""
+def test_rationales_from_another_dataset_are_refused_by_name(sample_dataset_root, tmp_path):
+    """A stage-1 checkpoint's preprocessor reloaded for a run on another dataset would read the old one's
+    rationales: the policy names both datasets and the fix instead of training on them."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from lerobot_autotraces.processor_autotraces import RATIONALE_KEY, AutoTracesRationaleStep
-    from lerobot_autotraces.rationale import set_training_dataset_root
+    from lerobot_autotraces.processor_autotraces import AutoTracesRationaleStep
 
-    for name, text in (("old", "old rationale"), ("new", "new rationale")):
-        (tmp_path / name / "data" / "chunk-000").mkdir(parents=True)
-        table = pa.table({"index": [0], "language_events": [[_cot_row(text)]]})
-        pq.write_table(table, tmp_path / name / "data/chunk-000/file-000.parquet")
-    monkeypatch.setattr("lerobot_autotraces.rationale._training_dataset_root", None)
-    set_training_dataset_root(tmp_path / "new")
-    step = AutoTracesRationaleStep(dataset_root=str(tmp_path / "old"))
-    from lerobot.processor import TransitionKey
-    from lerobot.processor.converters import create_transition
-
-    out = step(create_transition(complementary_data={"index": torch.tensor([0]), "task": ["a"]}))
-    assert out[TransitionKey.COMPLEMENTARY_DATA][RATIONALE_KEY] == ["new rationale"]
-    assert step.get_config()["dataset_root"] == str((tmp_path / "new").resolve())
+    old = tmp_path / "old"
+    (old / "data" / "chunk-000").mkdir(parents=True)
+    rows = pa.table({"index": list(range(80)), "language_events": [[_cot_row("old rationale")]] * 80})
+    pq.write_table(rows, old / "data/chunk-000/file-000.parquet")
+    policy, pre, _, dataset = build(sample_dataset_root, stage=1)
+    step = next(s for s in pre.steps if isinstance(s, AutoTracesRationaleStep))
+    step.dataset_root, step._table = str(old.resolve()), None  # as a reloaded checkpoint's would be
+    with pytest.raises(
+        ValueError, match=r"read from .*old, but the policy trains on .*--policy.init_checkpoint"
+    ):
+        policy.forward(pre(raw_batch(dataset, [5, 6])))
