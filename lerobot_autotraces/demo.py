@@ -152,6 +152,7 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
             ],
         ),
         MethodSpec(name="constant_velocity", baseline="constant_velocity"),
+        MethodSpec(name="goal_line", baseline="goal_line"),
     ]
     others = ("llava-video-text", "act", "constant_velocity")
     return BenchmarkConfig(

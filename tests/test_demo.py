@@ -10,7 +10,7 @@ def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     text = report.read_text()
     for section in ("## held_out_split", "## held_out_scene", "## What the numbers show"):
         assert section in text
-    for method in ("autotraces-point", "llava-video-text", "act", "constant_velocity"):
+    for method in ("autotraces-point", "llava-video-text", "act", "constant_velocity", "goal_line"):
         assert f"| {method} |" in text
     for test in ("held_out_split", "held_out_scene"):
         assert (tmp_path / test / "cases.png").stat().st_size > 10_000

@@ -51,7 +51,10 @@ def plot_cases(
         history = np.vstack([reference["history"][i], [[0.0, 0.0]]])
         truth = np.vstack([[0.0, 0.0], reference["truth"][i, :horizon]])
         ax.plot(history[:, 1], history[:, 0], "o-", color="tab:red", ms=3, label="history")
-        ax.plot(truth[:, 1], truth[:, 0], "o-", color="tab:blue", ms=3, label="ground truth")
+        # The truth is drawn wide and under the predictions, which stay thin and see-through on top of it:
+        # a prediction that matches it no longer hides it.
+        truth_style = {"color": "tab:blue", "ms": 5, "lw": 4, "alpha": 0.45}
+        ax.plot(truth[:, 1], truth[:, 0], "o-", label="ground truth", **truth_style)
         for k, (name, arrays) in enumerate(methods.items()):
             if f"pred_{horizon}" not in arrays:  # a method evaluated at fewer horizons
                 continue
@@ -61,7 +64,9 @@ def plot_cases(
                 pred[:, 0],
                 "o--",
                 color=METHOD_COLOURS[k % len(METHOD_COLOURS)],
-                ms=3,
+                ms=2,
+                lw=1.2,
+                alpha=0.9,
                 label=name,
             )
         ax.set_title(f"{motion} (T={horizon}, frame {int(reference['index'][i])})")
