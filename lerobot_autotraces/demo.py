@@ -13,7 +13,7 @@ skipped when its output is already there, so a rerun resumes.
 import json
 import logging
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .cli import command
@@ -38,6 +38,8 @@ class DemoConfig:
     workers: int = 2
     # Seed of the world and of the splits.
     seed: int = 0
+    # Samples evaluated per test set, spread over it (default: the scale's, 24; quick: 8).
+    max_samples: int | None = None
 
 
 @dataclass(frozen=True)
@@ -189,6 +191,10 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
 def run(cfg: DemoConfig) -> Path:
     """Run every stage (resuming finished ones) and write OUT/report.md."""
     scale = QUICK if cfg.quick else FULL
+    if cfg.max_samples is not None:
+        if cfg.max_samples < 1:
+            raise ValueError(f"--max_samples must be >= 1, not {cfg.max_samples}")
+        scale = replace(scale, eval_samples=cfg.max_samples)
     cfg.output_dir.mkdir(parents=True, exist_ok=True)
     suite = demo_suite(cfg, scale)
     start = time.perf_counter()

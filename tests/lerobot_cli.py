@@ -10,15 +10,19 @@ BIN = Path(sys.executable).parent
 TRAIN_ARGS = ("--policy.device=cpu", "--policy.push_to_hub=false", "--num_workers=0", "--batch_size=2")
 
 
-def run_cli(tool: str, *args: str, timeout: int = 600) -> subprocess.CompletedProcess:
-    """An installed LeRobot (or AutoTraces) command, offline, with its output captured."""
-    env = dict(os.environ, HF_HUB_OFFLINE="1")
+def run_cli(
+    tool: str, *args: str, timeout: int = 600, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
+    """An installed LeRobot (or AutoTraces) command, offline, its output captured; `env` adds variables."""
+    env = dict(os.environ, HF_HUB_OFFLINE="1", **(env or {}))
     return subprocess.run([str(BIN / tool), *args], capture_output=True, text=True, env=env, timeout=timeout)
 
 
-def lerobot_train(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+def lerobot_train(
+    *args: str, check: bool = True, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess:
     """Stock lerobot-train with TRAIN_ARGS; with `check`, a failure fails the test with the log's tail."""
-    result = run_cli("lerobot-train", *TRAIN_ARGS, *args)
+    result = run_cli("lerobot-train", *TRAIN_ARGS, *args, env=env)
     if check:
         assert result.returncode == 0, (result.stdout + result.stderr)[-4000:]
     return result

@@ -20,9 +20,9 @@ from tests.lerobot_cli import lerobot_train
 from tests.policy_helpers import inference_batch
 
 
-def _train(*args: str) -> str:
+def _train(*args: str, env: dict[str, str] | None = None) -> str:
     """Two steps of stock lerobot-train, logging every step; returns its log."""
-    result = lerobot_train("--log_freq=1", "--steps=2", "--save_freq=2", *args)
+    result = lerobot_train("--log_freq=1", "--steps=2", "--save_freq=2", *args, env=env)
     return result.stdout + result.stderr
 
 
@@ -78,3 +78,33 @@ def test_stage1_trains_on_annotated_rationales_and_stage2_starts_from_it(sample_
     dataset = LeRobotDataset("x", root=root, delta_timestamps={"observation.images.front": [-1.0, 0.0]})
     texts = policy.generate_rationale(pre(inference_batch(dataset, [10], [4])))
     assert len(texts) == 1 and isinstance(texts[0], str)
+
+
+def test_stage1_reads_the_rationales_of_a_dataset_in_the_hub_cache(sample_dataset_root, tmp_path):
+    """`--dataset.repo_id` (and the revision) with no root, offline: LeRobot finds the dataset in its Hub
+    snapshot cache ($HF_LEROBOT_HOME/hub, laid out as huggingface_hub stores it), and stage 1 finds its
+    rationales there."""
+    annotated = Path(shutil.copytree(sample_dataset_root, tmp_path / "annotated"))
+    run(AnnotateConfig(dataset=AnnotateDatasetConfig(root=annotated, repo_id="x"), progress=False))
+    home = tmp_path / "lerobot_home"
+    repo = home / "hub" / "datasets--someone--walks"
+    commit = "0123456789abcdef0123456789abcdef01234567"
+    shutil.copytree(annotated, repo / "snapshots" / commit)
+    (repo / "refs").mkdir()
+    (repo / "refs" / "main").write_text(commit)
+    log = _train(
+        "--policy.type=autotraces",
+        "--policy.backbone=tiny",
+        "--policy.video_frames=2",
+        "--policy.stage=1",
+        "--dataset.repo_id=someone/walks",
+        "--dataset.revision=main",  # offline, LeRobot resolves a version tag only over the network
+        f"--output_dir={tmp_path / 'stage1'}",
+        env={"HF_LEROBOT_HOME": str(home)},
+    )
+    assert all(float(v) > 0 for v in re.findall(r"text_loss:([0-9.]+)", log))  # every batch had rationales
+    saved = tmp_path / "stage1" / "checkpoints" / "last" / "pretrained_model" / "policy_preprocessor.json"
+    step = next(
+        s for s in json.loads(saved.read_text())["steps"] if s["registry_name"] == "autotraces_rationale"
+    )
+    assert step["config"]["dataset_root"] == str((repo / "snapshots" / commit).resolve())

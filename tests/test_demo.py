@@ -6,8 +6,9 @@ from lerobot_autotraces.demo import DemoConfig, run
 
 
 def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
-    report = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1))
+    report = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1, max_samples=6))
     text = report.read_text()
+    assert "up to 6 samples" in text  # --max_samples sets how many samples each test set evaluates
     for section in ("## held_out_split", "## held_out_scene", "## What the numbers show"):
         assert section in text
     for method in ("autotraces-point", "llava-video-text", "act", "constant_velocity", "goal_line"):
@@ -30,5 +31,5 @@ def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     assert all(r["seeds"] == [1000, 1001] for r in saved["closed_loop"].values())
     assert (tmp_path / "closed_loop" / "autotraces-point" / "rollouts.png").stat().st_size > 5_000
     # A rerun resumes: every stage is found finished and the same numbers come back.
-    again = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1))
+    again = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1, max_samples=6))
     assert json.loads((again.parent / "report.json").read_text())["results"] == results
