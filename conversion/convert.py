@@ -95,7 +95,7 @@ class ConvertConfig:
     work_dir: Path | None = None
     # slurm: the cluster options.
     slurm: SlurmOptions = field(default_factory=SlurmOptions)
-    # skip: leave a bad file or span out and name it in the report; fail: stop at the first (exit status 1).
+    # skip: leave a bad file or span out and name it in the report; fail: stop at the first (exit status 2).
     on_error: str = "skip"
     # Store frames as MP4 video (true) or as PNG images (false).
     use_videos: bool = True

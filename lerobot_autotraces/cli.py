@@ -3,10 +3,11 @@
 A dataclass config parsed by draccus as LeRobot's scripts parse theirs (`--key=value`, nested
 `--a.b=value`, `--config_path=FILE`), LeRobot's `init_logging`, and one error format: bad input ends the
 command with `autotraces-X: <what is wrong and how to fix it>` on stderr and exit status 2, never a
-traceback. Anything else is a bug and keeps its traceback.
+traceback. Anything else is a bug and keeps its traceback. The video encoder's banners stay off the console.
 """
 
 import functools
+import os
 import sys
 import typing
 from collections.abc import Callable
@@ -16,6 +17,9 @@ import draccus
 from lerobot.utils.utils import init_logging
 
 BAD_INPUT_EXIT_STATUS = 2
+# SVT-AV1 (LeRobot's video encoder) prints a dozen `Svt[info]` banner lines per encoded video; 1 keeps its
+# errors only. A user's own SVT_LOG wins.
+SVT_LOG_LEVEL = "1"
 
 
 def refuse(command: str, problem: object) -> NoReturn:
@@ -35,6 +39,7 @@ def command(name: str, bad_input: tuple[type[BaseException], ...] = ()) -> Calla
 
         @functools.wraps(body)
         def main(args: list[str] | None = None) -> Any:
+            os.environ.setdefault("SVT_LOG", SVT_LOG_LEVEL)  # before any encoder starts, workers inherit it
             init_logging()
             try:
                 cfg = draccus.parse(config_class, args=args)

@@ -29,3 +29,16 @@ def test_bad_input_is_one_line_with_exit_status_2_and_nothing_else(tmp_path):
     assert result.stderr.strip().splitlines()[-1] == expected
     for noise in ("Traceback", "Support for Transformers", "libtorchcodec"):
         assert noise not in result.stderr
+
+
+def test_video_encoding_banners_stay_off_the_console(tmp_path):
+    raw, out = tmp_path / "raw", tmp_path / "out"
+    world = run_cli("autotraces-world", f"--output_dir={raw}", "--episodes=1", "--max_duration_s=6")
+    assert world.returncode == 0, world.stderr[-2000:]
+    splits = ["--test_fraction=0", "--val_fraction=0", "--min_segment_frames=3"]
+    convert = run_cli(
+        "autotraces-convert", "--source=scand", f"--raw_dir={raw}", f"--output_dir={out}", *splits
+    )
+    assert convert.returncode == 0, convert.stderr[-2000:]
+    assert (out / "train" / "videos").is_dir()  # frames were encoded as video
+    assert "Svt[info]" not in convert.stdout + convert.stderr

@@ -314,7 +314,7 @@ def test_a_checkpoint_for_another_history_length_is_refused(l8_checkpoint, tmp_p
     result = subprocess.run(
         [*command, f"--output_dir={out}"], capture_output=True, text=True, env=env, timeout=600
     )
-    assert result.returncode == 1
+    assert result.returncode == 2  # bad input
     assert result.stderr.strip().splitlines()[-1] == f"autotraces-eval: {message}"
     assert "evaluate.py" not in result.stderr and not out.exists()
 
