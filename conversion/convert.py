@@ -233,9 +233,12 @@ def convert(cfg: ConvertConfig, recordings: list[Recording] | None = None) -> di
     """Convert `cfg.raw_dir` (or the given readers) into OUT/train, OUT/val and OUT/test; returns the report.
 
     Raises ConversionError for unusable options or input, and for the first fault under --on_error=fail;
-    OUT is then left as it was. `--executor=slurm` only submits jobs: run it through `submit`.
+    OUT is then left as it was. `--executor=slurm` only submits jobs, so it goes through
+    `datatrove_pipeline.submit_to_slurm` (as `autotraces-convert` does), not here.
     """
-    if cfg.executor != "local":
+    if cfg.executor == "slurm":
+        raise ConversionError("--executor=slurm submits jobs and returns no report: use submit_to_slurm(cfg)")
+    if cfg.executor == "datatrove":
         from .datatrove_pipeline import convert_with_datatrove
 
         return convert_with_datatrove(cfg, recordings)

@@ -4,7 +4,7 @@ The work folder (`--work_dir`, default OUT.datatrove) keeps what a rerun needs: 
 dataset and report entry, datatrove's task logs and completion markers, and the settings they were made
 with. A rerun skips the tasks datatrove marked complete and, inside the others, every recording whose
 shard is written and validated; a final step merges the shards exactly as the local executor does (so
-both write the same datasets), publishes OUT atomically and removes the work folder.
+both write the same datasets), publishes OUT atomically and removes the shards (the logs stay).
 """
 
 import json

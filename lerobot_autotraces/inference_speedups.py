@@ -11,8 +11,6 @@ from torch import nn
 from .backbones.core import Backbone
 from .configuration_autotraces import AutoTracesConfig
 
-DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16}
-
 
 def lossy_options(config: AutoTracesConfig) -> list[str]:
     """The options that overwrite weights (after them, the weights cannot be trained or saved)."""
@@ -27,7 +25,7 @@ def lossy_options(config: AutoTracesConfig) -> list[str]:
 def convert_for_inference(backbone: Backbone, config: AutoTracesConfig, device: str) -> None:
     """Apply the configured options to the (already merged) language model and its text head."""
     if config.inference_dtype != "float32":
-        dtype = DTYPES[config.inference_dtype]
+        dtype = getattr(torch, config.inference_dtype)
         backbone.language_model.to(dtype)
         backbone.model.lm_head.to(dtype)
     if config.inference_int8:

@@ -142,7 +142,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
             )
             backbone.model.enable_input_require_grads()
         self._adapters_folded = False
-        self._speedups_applied = self._converted_for_inference = False
+        self._speedups_applied = False
         if config.init_checkpoint and start_from_init_checkpoint:
             self._start_from(config.init_checkpoint)
         self.reset()
@@ -157,11 +157,10 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if not mode and not self._speedups_applied:
             convert_for_inference(self.backbone, self.config, str(self.config.device))
             self._speedups_applied = True
-            self._converted_for_inference = bool(lossy_options(self.config))
         return self
 
     def _refuse_if_converted(self, action: str) -> None:
-        if self._converted_for_inference:
+        if self._speedups_applied and lossy_options(self.config):
             raise RuntimeError(
                 f"Cannot {action} this policy: eval() converted it for inference "
                 f"({', '.join(lossy_options(self.config))}), which rounds its weights. Load the checkpoint "

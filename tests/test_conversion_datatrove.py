@@ -14,7 +14,7 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 import conversion.datatrove_pipeline as datatrove_pipeline
-from conversion.convert import ConvertConfig, convert, main
+from conversion.convert import ConvertConfig, SlurmOptions, convert, main
 from conversion.errors import ConversionError
 from lerobot_autotraces.world import WorldConfig, generate
 
@@ -203,3 +203,10 @@ def test_slurm_needs_a_partition(tmp_path, capsys):
         refusal(capsys, main, args)
         == "autotraces-convert: --executor=slurm needs --slurm.partition=<partition>"
     )
+
+
+def test_convert_refuses_slurm_rather_than_running_it_here(world_bags, tmp_path):
+    cfg = _config(world_bags, tmp_path / "out", executor="slurm", slurm=SlurmOptions(partition="cpu"))
+    with pytest.raises(ConversionError, match="submit_to_slurm"):
+        convert(cfg)
+    assert not (tmp_path / "out").exists() and not (tmp_path / "out.datatrove").exists()

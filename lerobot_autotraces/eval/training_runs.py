@@ -62,11 +62,15 @@ def _saved_step(run_dir: Path) -> int | None:
         return None
 
 
+def _steps_argument(train_args: list[str]) -> int | None:
+    """`--steps=N` of the suite's arguments, if it gives one."""
+    return next((int(arg.split("=", 1)[1]) for arg in train_args if arg.startswith("--steps=")), None)
+
+
 def _configured_steps(train_args: list[str], run_dir: Path) -> int:
     """`--steps=N` of the suite, else the steps the run's own train_config.json was started with."""
-    for arg in train_args:
-        if arg.startswith("--steps="):
-            return int(arg.split("=", 1)[1])
+    if (steps := _steps_argument(train_args)) is not None:
+        return steps
     train_config = last_checkpoint(run_dir) / TRAIN_CONFIG_NAME
     return int(json.loads(train_config.read_text())["steps"])
 
@@ -156,8 +160,7 @@ def train_method(
             f"--dataset.root={dataset_root}",
             f"--output_dir={run_dir}",
         ]
-        steps = next((int(a.split("=", 1)[1]) for a in train_args if a.startswith("--steps=")), None)
-        _run_lerobot_train(name, args, log, steps)
+        _run_lerobot_train(name, args, log, _steps_argument(train_args))
         target = _configured_steps(train_args, run_dir) if _saved_step(run_dir) is not None else None
     step = _saved_step(run_dir)
     if step is None or target is None or step < target:
