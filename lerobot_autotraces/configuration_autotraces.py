@@ -10,10 +10,10 @@ from lerobot.configs.types import FeatureType, NormalizationMode
 from .dataset_contract import ACTION_KEY, IMAGE_KEY, NAVIGATION_METADATA, STATE_KEY, read_navigation_metadata
 from .optim import AutoTracesAdamWConfig, CosineWithWarmupRatioSchedulerConfig
 from .point_coordinates import POINT_COORDINATES
+from .trajectory_modes import trajectory_mode
 
 logger = logging.getLogger(__name__)
 
-TRAJECTORY_MODES = ("point", "text", "fixed")
 DEFAULT_TASK = "Navigate to the goal while respecting the people around you."
 
 
@@ -155,10 +155,7 @@ class AutoTracesConfig(PreTrainedConfig):
         super().__post_init__()
         if self.stage not in (1, 2):
             raise ValueError(f"stage must be 1 (rationale) or 2 (trajectory), got {self.stage}.")
-        if self.trajectory_mode not in TRAJECTORY_MODES:
-            raise ValueError(
-                f"trajectory_mode must be one of {TRAJECTORY_MODES}, got {self.trajectory_mode!r}."
-            )
+        trajectory_mode(self.trajectory_mode)  # refuses a name no mode has
         low, high = self.train_horizon_range
         if not 1 <= low <= high <= self.max_horizon:
             raise ValueError(

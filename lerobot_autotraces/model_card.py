@@ -5,14 +5,10 @@ from pathlib import Path
 from huggingface_hub import ModelCard, ModelCardData
 
 from .configuration_autotraces import AutoTracesConfig
+from .trajectory_modes import trajectory_mode
 
 PAPER = "AutoTraces: Autoregressive Trajectory Forecasting via Multimodal Large Language Models (CVPR 2026)"
 STAGES = {1: "1 (chain-of-thought rationales)", 2: "2 (trajectories)"}
-MODES = {
-    "point": "`point`: waypoints as `<point>` tokens (AutoTraces)",
-    "text": "`text`: waypoints written as coordinates (the LLaVA-Video baseline)",
-    "fixed": "`fixed`: one pass over a fixed number of placeholders (the UrbanGPT-style ablation)",
-}
 # Where autotraces-eval writes its table when pointed at the run's own output folder.
 EVALUATION_TABLE = Path("eval") / "metrics.md"
 
@@ -91,7 +87,7 @@ def autotraces_model_card(
         revision=f" at `{config.backbone_revision}`" if config.backbone_revision else "",
         dataset=dataset_repo_id,
         stage=STAGES[config.stage],
-        mode=MODES[config.trajectory_mode],
+        mode=trajectory_mode(config.trajectory_mode).description,
         history=config.history_length,
         train_low=low,
         train_high=high,

@@ -30,7 +30,7 @@ from .checkpoint_files import (
 from .configuration_autotraces import AutoTracesConfig, apply_dataset_metadata
 from .dataset_contract import STATE_KEY
 from .frame_buffer import FrameBuffer
-from .generation import GeneratedSequences, TrajectoryPrediction, generate, hold_last, point_answer_executed
+from .generation import GeneratedSequences, TrajectoryPrediction, generate
 from .geometry import waypoints_to_actions
 from .inference_speedups import convert_for_inference, lossy_options
 from .model_card import autotraces_model_card
@@ -38,8 +38,8 @@ from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
 from .prompt import IGNORE_INDEX
 from .prompt_settings import check_prompt_settings
-from .text_trajectory import parse_trajectory
 from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
+from .trajectory_modes import trajectory_mode
 
 logger = logging.getLogger(__name__)
 
@@ -103,6 +103,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         # The dataset this policy is built to train on: stage-1 rationales must come from it.
         self._training_root = None if root is None else Path(root).resolve()
         self.config = config
+        self.trajectory_mode = trajectory_mode(config.trajectory_mode)
         backbone = load_backbone(
             config.backbone,
             dtype=DTYPES[config.dtype],
@@ -197,12 +198,11 @@ class AutoTracesPolicy(PreTrainedPolicy):
 
     def _freeze_what_this_stage_never_uses(self) -> None:
         """No gradient ever reaches these here: frozen, they get no optimizer state and no DDP bucket."""
-        cfg = self.config
-        points_fed = cfg.trajectory_mode != "text"  # history and goal are `<point>` inputs
-        self.point_encoder.requires_grad_(points_fed)
-        self.point_head.requires_grad_(points_fed and cfg.stage == 2)
-        self.point_query.requires_grad_(cfg.trajectory_mode == "fixed")
-        if cfg.stage == 2 and cfg.trajectory_mode == "fixed":  # no answer tokens: nothing for the text head
+        mode, stage = self.trajectory_mode, self.config.stage
+        self.point_encoder.requires_grad_(mode.feeds_points)
+        self.point_head.requires_grad_(mode.feeds_points and stage == 2)
+        self.point_query.requires_grad_(mode.uses_point_query)
+        if stage == 2 and not mode.learns_answer_tokens:  # nothing for the text head to learn
             for name, param in self.vlm.named_parameters():
                 if ".lm_head." in name:
                     param.requires_grad_(False)
@@ -326,7 +326,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
             ).to(embeds.dtype)
             embeds = embeds.masked_scatter(point_mask[..., None], encoded)
         placeholders = (input_ids == self.token_ids.point) & ~point_mask
-        if self.config.trajectory_mode == "fixed" and bool(placeholders.any()):
+        if self.trajectory_mode.uses_point_query and bool(placeholders.any()):
             embeds = torch.where(placeholders[..., None], self.point_query.to(embeds.dtype), embeds)
         video_mask = input_ids == self.backbone.video_token_id
         if "frame_features" in inputs:
@@ -345,7 +345,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def device(self) -> torch.device:
         return self.point_head.mlp[0].weight.device
 
-    def _hidden_states(self, inputs: dict[str, Tensor]) -> Tensor:
+    def hidden_states(self, inputs: dict[str, Tensor]) -> Tensor:
         embeds = self.input_embeddings(inputs)
         mask = inputs["attention_mask"]
         position_ids = (mask.cumsum(-1) - 1).clamp(min=0)
@@ -357,7 +357,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def forward(self, batch: dict, reduction: str = "mean") -> tuple[Tensor, dict]:
         """Stage 2: CE on answer tokens + L1 on waypoints (eq. 4); stage 1: CE on the rationale."""
         inputs = self._rationale_inputs(batch) if self.config.stage == 1 else self._model_inputs(batch)
-        hidden = self._hidden_states(inputs)
+        hidden = self.hidden_states(inputs)
         labels = inputs["labels"]
         shifted = labels[:, 1:]
         supervised = shifted != IGNORE_INDEX
@@ -434,9 +434,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def max_new_tokens(self) -> int:
         if self.config.max_new_tokens is not None:
             return self.config.max_new_tokens
-        if self.config.trajectory_mode == "text":
-            return 16 * self.config.max_horizon + 8
-        return self.config.max_horizon + 4
+        return self.trajectory_mode.max_new_tokens(self.config.max_horizon)
 
     def _banned_tokens(self) -> list[int]:
         ids = [self.backbone.video_token_id, self.backbone.image_token_id]
@@ -472,40 +470,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def predict_trajectory(self, batch: dict) -> TrajectoryPrediction:
         """Greedy waypoints at the question's horizon (never the batch's own answer), with execution flags."""
         inputs = self._model_inputs(batch, QUESTION_PREFIX)
-        horizons = inputs["horizon"].cpu()
-        if self.config.trajectory_mode == "fixed":
-            return self._predict_fixed(inputs, horizons)
-        result = self.decode_tokens(inputs, self.max_new_tokens, self.config.trajectory_mode == "point")
-        eos = self.tokenizer.eos_token_id
-        waypoints = torch.zeros(len(horizons), int(horizons.max()), 2)
-        executed = torch.zeros(len(horizons), dtype=torch.bool)
-        texts = None
-        if self.config.trajectory_mode == "text":
-            texts = [self.tokenizer.decode(t, skip_special_tokens=True) for t in result.tokens]
-        for i, horizon in enumerate(horizons.tolist()):
-            if texts is not None:
-                points, well_formed = parse_trajectory(texts[i], horizon)
-                executed[i] = well_formed and result.stopped[i]
-            else:
-                points = hold_last(result.points[i], horizon)
-                executed[i] = point_answer_executed(result.tokens[i], horizon, self.token_ids, eos)
-            waypoints[i, :horizon] = points
-            waypoints[i, horizon:] = points[-1]
-        num_tokens = torch.tensor([len(t) for t in result.tokens])
-        return TrajectoryPrediction(waypoints, horizons, executed, num_tokens, texts)
-
-    def _predict_fixed(self, inputs: dict[str, Tensor], horizons: Tensor) -> TrajectoryPrediction:
-        """One pass: the PointHead reads every placeholder's hidden state at once."""
-        hidden = self._hidden_states(inputs)
-        placeholders = (inputs["input_ids"] == self.token_ids.point) & ~inputs["point_input_mask"]
-        outputs = self.point_head(hidden[placeholders]).reshape(hidden.shape[0], -1, 2)
-        points = self.point_coordinates.cumulative_to_metres(outputs).cpu()
-        longest = int(horizons.max())
-        waypoints = points[:, :longest]
-        num_tokens = torch.full((len(horizons),), points.shape[1] + 2)
-        # The answer always holds max_horizon points: it has exactly T (IEAcc) only when T is that long.
-        executed = horizons == points.shape[1]
-        return TrajectoryPrediction(waypoints, horizons, executed, num_tokens)
+        return self.trajectory_mode.predict(self, inputs, inputs["horizon"].cpu())
 
     @torch.no_grad()
     def generate_rationale(self, batch: dict) -> list[str]:

@@ -40,6 +40,7 @@ from .prompt import PromptBuilder
 from .prompt_settings import prompt_settings
 from .rationale import batch_rationales, load_rationale_table
 from .tokenization import add_trajectory_tokens
+from .trajectory_modes import trajectory_mode
 
 logger = logging.getLogger(__name__)
 
@@ -136,7 +137,7 @@ class AutoTracesPromptStep(ProcessorStep):
             video_token=video_token,
             video_token_id=processor.tokenizer.convert_tokens_to_ids(video_token),
             video_tokens=self._count_video_tokens(processor, video_token),
-            mode=self.trajectory_mode,
+            mode=trajectory_mode(self.trajectory_mode),
             video_frames=self.video_frames,
             video_fps=self.video_fps,
             waypoint_spacing_s=self.waypoint_spacing_s,
@@ -200,8 +201,8 @@ class AutoTracesPromptStep(ProcessorStep):
         if action is not None:
             future, valid = self._real_future(action, data)
             trained = self._training_horizons(valid)
-            # `fixed` learns every real step up to max_horizon in one pass; the others T steps.
-            keep = valid.tolist() if self.trajectory_mode == "fixed" else trained
+            mode = self._builder.mode
+            keep = [mode.answer_length(real, t) for real, t in zip(valid.tolist(), trained, strict=True)]
             encode_all(
                 TRAJECTORY_PREFIX,
                 lambda i: self._builder.encode(

@@ -8,8 +8,8 @@ from transformers import PreTrainedTokenizerBase
 
 from .chat_format import LLAVA_NEXT_VIDEO_TEMPLATE, render_question
 from .point_modules import answer_point_times
-from .text_trajectory import format_point, format_trajectory
-from .tokenization import POINT_TOKEN, TrajectoryTokenIds
+from .tokenization import TrajectoryTokenIds
+from .trajectory_modes import TrajectoryAnswer, TrajectoryMode
 
 IGNORE_INDEX = -100
 RATIONALE_REQUEST = "Describe the obstacles, people and free space, then the action the robot should take."
@@ -37,7 +37,7 @@ class EncodedPrompt:
 
 @dataclass
 class PromptBuilder:
-    """Builds AutoTraces prompts (paper Fig. 2/3) for `point`, `text` and `fixed` trajectory modes."""
+    """Builds AutoTraces prompts (paper Fig. 2/3); the trajectory mode writes the waypoints and the answer."""
 
     tokenizer: PreTrainedTokenizerBase
     token_ids: TrajectoryTokenIds
@@ -45,7 +45,7 @@ class PromptBuilder:
     video_token_id: int
     # Number of `<video>` placeholders the clip occupies (features per frame x frames).
     video_tokens: int
-    mode: str
+    mode: TrajectoryMode
     video_frames: int
     video_fps: float
     waypoint_spacing_s: float
@@ -54,17 +54,13 @@ class PromptBuilder:
     chat_template: str = LLAVA_NEXT_VIDEO_TEMPLATE
     decimals: int = 2
 
-    def _points_text(self, points: Tensor) -> str:
-        if self.mode == "text":
-            return ", ".join(format_point(p, self.decimals) for p in points)
-        return POINT_TOKEN * len(points)
-
     def _question(self, task: str, history: Tensor, goal: Tensor, request: str) -> str:
-        goal_text = format_point(goal, self.decimals) if self.mode == "text" else POINT_TOKEN
+        history_text = self.mode.points_text(history, self.decimals)
+        goal_text = self.mode.points_text(goal[None], self.decimals)
         text = (
             f"{task}\n"
             f"The video has {self.video_frames} frames at {self.video_fps:g} fps and ends now.\n"
-            f"Past {len(history)} waypoints (metres, x forward, y left): {self._points_text(history)}\n"
+            f"Past {len(history)} waypoints (metres, x forward, y left): {history_text}\n"
             f"Goal: {goal_text}\n{request}"
         )
         return render_question(self.tokenizer, self.chat_template, text)
@@ -75,18 +71,21 @@ class PromptBuilder:
     def _tokens(self, text: str, *, add_special_tokens: bool = False) -> list[int]:
         return self.tokenizer(text, add_special_tokens=add_special_tokens)["input_ids"]
 
-    def _point_answer(self, points: int) -> list[int]:
-        """`<point_start> <point>xN <point_end>` as ids, not text: no tokenizer (byte-level BPE, or
-        SentencePiece with its `▁` word boundaries) can slip a piece between them."""
-        ids = self.token_ids
-        return [ids.start] + [ids.point] * points + [ids.end]
-
     def _prompt_ids(self, text: str) -> list[int]:
         ids = self._tokens(text, add_special_tokens=True)
         if ids.count(self.video_token_id) != 1:
             raise ValueError(f"The tokenizer did not keep '{self.video_token}' as one token.")
         at = ids.index(self.video_token_id)
         return ids[:at] + [self.video_token_id] * self.video_tokens + ids[at + 1 :]
+
+    def _answer(self, future: Tensor | None, rationale: str | None, stage: int) -> TrajectoryAnswer | None:
+        """Stage 1's rationale, or the trajectory mode's answer for `future`; None where nothing follows."""
+        eos = self.tokenizer.eos_token_id
+        if stage == 1:
+            if rationale is None:
+                return None
+            return TrajectoryAnswer(self._tokens(" " + rationale.strip()) + [eos])
+        return self.mode.answer(future, self.max_horizon, self.token_ids, self._tokens, eos, self.decimals)
 
     def encode(
         self,
@@ -99,54 +98,36 @@ class PromptBuilder:
         stage: int = 2,
     ) -> EncodedPrompt:
         """Encode one sample; with `future` (T, 2) or `rationale` the answer follows (teacher forcing)."""
-        request = (
-            RATIONALE_REQUEST
-            if stage == 1
-            else self.trajectory_request(self.max_horizon if self.mode == "fixed" else horizon)
-        )
-        prompt = self._prompt_ids(self._question(task, history, goal, request))
-        known_points = [] if self.mode == "text" else [*history, goal]
-        answer: list[int] = []
-        answer_points: list[Tensor] = []
         if stage == 1:
-            if rationale is not None:
-                answer = self._tokens(" " + rationale.strip()) + [self.tokenizer.eos_token_id]
-        elif self.mode == "fixed":
-            answer = self._point_answer(self.max_horizon)
-        elif future is not None:
-            if self.mode == "text":
-                answer = self._tokens(" " + format_trajectory(future, self.decimals))
-            else:
-                answer = self._point_answer(len(future))
-                answer_points = list(future)
-            answer = answer + [self.tokenizer.eos_token_id]
-
+            request = RATIONALE_REQUEST
+        else:
+            request = self.trajectory_request(self.mode.requested_horizon(horizon, self.max_horizon))
+        prompt = self._prompt_ids(self._question(task, history, goal, request))
+        known_points = [*history, goal] if self.mode.feeds_points else []
+        trajectory = self._answer(future, rationale, stage) or TrajectoryAnswer([])
+        answer = trajectory.ids
         input_ids = prompt + answer
         length = len(input_ids)
-        learn_answer = stage == 1 or self.mode != "fixed"
+        learn_answer = stage == 1 or self.mode.learns_answer_tokens
         labels = [IGNORE_INDEX] * len(prompt) + (answer if learn_answer else [IGNORE_INDEX] * len(answer))
         point_positions = [i for i, tok in enumerate(input_ids) if tok == self.token_ids.point]
         point_values = torch.zeros(length, 2)
         point_input_mask = torch.zeros(length, dtype=torch.bool)
         point_targets = torch.zeros(length, 2)
         target_mask = torch.zeros(length, dtype=torch.bool)
-        times, times_known = self._point_times(len(history), len(answer_points))
+        times, times_known = self._point_times(len(history), len(trajectory.fed_points))
         point_times = torch.zeros(length, 2)
         point_times_known = torch.zeros(length, 2, dtype=torch.bool)
-        fed = known_points + answer_points
+        fed = known_points + trajectory.fed_points
         for j, (position, value) in enumerate(zip(point_positions, fed, strict=False)):
             point_values[position] = value
             point_input_mask[position] = True
             point_times[position] = times[j]
             point_times_known[position] = times_known[j]
-        if stage == 2 and self.mode == "point":
-            for position, value in zip(point_positions[len(known_points) :], answer_points, strict=True):
-                point_targets[position - 1] = value
-                target_mask[position - 1] = True
-        if stage == 2 and self.mode == "fixed" and future is not None:
-            for position, value in zip(point_positions[len(known_points) :], future, strict=False):
-                point_targets[position] = value
-                target_mask[position] = True
+        answer_positions = point_positions[len(known_points) :]
+        for position, value in zip(answer_positions, trajectory.targets, strict=False):
+            point_targets[position + trajectory.target_offset] = value
+            target_mask[position + trajectory.target_offset] = True
         return EncodedPrompt(
             input_ids,
             labels,

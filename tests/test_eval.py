@@ -114,6 +114,7 @@ def test_evaluator_runs_each_checkpoint_kind(trained, sample_dataset_root, tmp_p
         assert metrics["horizons"]["5"]["IEAcc"] == 1.0
     if kind == "fixed":  # its answers always hold max_horizon (20) points, never exactly 5
         assert metrics["horizons"]["5"]["IEAcc"] == 0.0
+        assert metrics["horizons"]["5"]["TPR"] == 0.0 and not metrics["generates_tokens"]
     if kind == "point":
         assert metrics["generates_tokens"] and metrics["horizons"]["5"]["TPR"] > 0
     assert metrics["latency_ms"]["p95"] >= metrics["latency_ms"]["p50"] > 0

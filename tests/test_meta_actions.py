@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 
 from lerobot_autotraces.cot.meta_actions import dominant_motion, meta_actions, run_length
+from lerobot_autotraces.eval.plots import choose_cases
 
 
 def _to_robot_frame(world: np.ndarray, x0: float, y0: float, yaw0: float) -> np.ndarray:
@@ -56,3 +57,23 @@ def test_same_sequence_across_rates():
 def test_run_length_and_stationary_path():
     assert run_length(["S", "S", "L", "L", "S"]) == "S2 L2 S1"
     assert meta_actions(np.zeros((5, 2))) == ["S"]
+
+
+def _heading_path(first_heading: float, steps: int = 12, turn_after: int = 3) -> np.ndarray:
+    """0.7 m steps: straight at `first_heading` (rad, left positive), then a right turn of 0.3 rad a step."""
+    heading, point, points = first_heading, np.zeros(2), []
+    for k in range(steps):
+        heading -= 0.0 if k < turn_after else 0.3
+        point = point + 0.7 * np.array([np.cos(heading), np.sin(heading)])
+        points.append(point)
+    return np.array(points)
+
+
+def test_the_right_case_never_first_heads_left():
+    misleading = _heading_path(0.2)  # heads left, then turns right: labelled "right", and the longest
+    clean = _heading_path(0.0, steps=10)
+    assert dominant_motion(meta_actions(misleading)) == dominant_motion(meta_actions(clean)) == "right"
+    truth = np.stack([misleading[:10], clean])
+    assert choose_cases(truth, np.array([10, 10]), horizon=10) == {"right": 1}
+    # With no one-way turn of its class, the longest still stands in for it.
+    assert choose_cases(truth[:1], np.array([10]), horizon=10) == {"right": 0}

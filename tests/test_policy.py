@@ -173,7 +173,7 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
             "pixel_values_videos": policy._pixel_values(batch["observation.images.front"][i : i + 1]),
         }
         with torch.no_grad():
-            hidden = policy._hidden_states(inputs)[0]
+            hidden = policy.hidden_states(inputs)[0]
             logits = policy.backbone.logits(hidden)
         prompt_length = int(mask.sum())
         # Every generated token is the argmax of the teacher-forced logits one position earlier.
@@ -283,7 +283,7 @@ def test_ablation_modes_train_and_predict(sample_dataset_root, mode):
     else:
         # `fixed` always answers max_horizon points: exactly T only when T is max_horizon.
         assert prediction.executed.tolist() == [False, True]
-        assert prediction.num_tokens.tolist() == [longest + 2] * 2
+        assert prediction.num_tokens.tolist() == [0, 0]  # one pass generates no token: TPR 0
 
 
 RATIONALE = (

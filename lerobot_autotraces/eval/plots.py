@@ -16,16 +16,26 @@ MOTIONS = ("straight", "left", "right", "zigzag")
 METHOD_COLOURS = ("tab:green", "tab:orange", "tab:purple", "tab:brown", "tab:pink", "tab:olive", "tab:cyan")
 
 
+def _bends_one_way(path: np.ndarray, motion: str, tolerance_m: float = 0.05) -> bool:
+    """Whether a turn's every sideways step goes its way: a "right" path that first heads left misleads."""
+    if motion not in ("left", "right"):
+        return True
+    sideways = np.diff(np.concatenate([[0.0], path[:, 1]]))  # y is left in the robot frame
+    return bool(((1.0 if motion == "left" else -1.0) * sideways >= -tolerance_m).all())
+
+
 def choose_cases(truth: np.ndarray, valid: np.ndarray, horizon: int) -> dict[str, int]:
-    """One sample per motion class (by the ground truth's meta-actions): the longest path of its class."""
-    best: dict[str, tuple[float, int]] = {}
+    """One sample per motion class (by the ground truth's meta-actions): the longest path of its class,
+    among those that turn one way only when the class has any."""
+    best: dict[str, tuple[bool, float, int]] = {}
     for i in np.flatnonzero(valid >= horizon):
         path = truth[i, :horizon]
         motion = dominant_motion(meta_actions(path))
         length = float(np.linalg.norm(np.diff(np.vstack([[0, 0], path]), axis=0), axis=1).sum())
-        if motion not in best or length > best[motion][0]:
-            best[motion] = (length, int(i))
-    return {m: best[m][1] for m in MOTIONS if m in best}
+        key = (_bends_one_way(path, motion), length, int(i))
+        if motion not in best or key[:2] > best[motion][:2]:
+            best[motion] = key
+    return {m: best[m][2] for m in MOTIONS if m in best}
 
 
 def plot_cases(

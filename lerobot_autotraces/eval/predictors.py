@@ -13,6 +13,7 @@ from lerobot.utils.import_utils import register_third_party_plugins
 
 from ..dataset_contract import ACTION_KEY, STATE_KEY
 from ..geometry import compose_actions
+from ..trajectory_modes import trajectory_mode
 from .baselines import BASELINES, baseline_prediction
 from .metrics import EvalError
 
@@ -114,7 +115,8 @@ class PolicyPredictor(Predictor):
         self.name = config.type if config.type != "autotraces" else f"autotraces-{config.trajectory_mode}"
         self.config = config
         self.observation_delta_indices = config.observation_delta_indices
-        self.generates_tokens = config.type == "autotraces" and config.trajectory_mode != "fixed"
+        is_autotraces = config.type == "autotraces"
+        self.generates_tokens = is_autotraces and trajectory_mode(config.trajectory_mode).generates_tokens
         self.history_length, self.state_width = expected_state(config)
 
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
