@@ -82,3 +82,21 @@ def test_the_expert_reaches_the_goal():
 def test_unknown_reference_is_named(tmp_path):
     with pytest.raises(EvalError, match="goal_line"):
         evaluate_closed_loop(_cfg(tmp_path, "x", "goal_line"))
+
+
+def test_a_resumed_run_draws_the_first_episodes_again(tmp_path, monkeypatch):
+    from lerobot_autotraces.eval import closed_loop
+
+    drawn = []
+    monkeypatch.setattr(closed_loop, "plot_rollouts", lambda pictures, path: drawn.append(pictures))
+    evaluate_closed_loop(_cfg(tmp_path, "a", "straight_to_goal", episodes=2, max_plots=2))
+    evaluate_closed_loop(_cfg(tmp_path, "a", "straight_to_goal", episodes=3, max_plots=2))
+    first, resumed = drawn
+    # The resumed run ran seed 1002 alone, yet draws seeds 1000 and 1001 as the first run did.
+    assert [p.title for p in resumed] == [p.title for p in first]
+    assert all("seed 100" + str(k) in p.title for k, p in enumerate(resumed))
+    assert all(p.robot.shape == q.robot.shape and (abs(p.robot - q.robot) < 1e-4).all()
+               for p, q in zip(first, resumed, strict=True))  # fmt: skip
+    assert sorted(f.name for f in (tmp_path / "a" / "rollouts").iterdir()) == [
+        "seed_1000.npz", "seed_1001.npz", "seed_1002.npz"
+    ]  # fmt: skip

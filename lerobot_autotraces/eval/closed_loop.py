@@ -21,11 +21,13 @@ from tqdm import tqdm
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
 from .closed_loop_drivers import REFERENCES, Driver, PolicyDriver, ReferenceDriver
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
-from .rollout_plots import outcome, plot_rollouts
+from .rollout_plots import RolloutPicture, outcome, plot_rollouts
 
 logger = logging.getLogger(__name__)
 
 EPISODES_FILE = "episodes.jsonl"
+# Top-down picture of each episode run (seed_<seed>.npz), from which rollouts.png is drawn.
+ROLLOUTS_DIR = "rollouts"
 METRICS_FILE = "metrics.json"
 # Reported metrics, each with whether higher is better (for paired comparisons).
 HIGHER_IS_BETTER = {
@@ -166,7 +168,8 @@ def evaluate_closed_loop(cfg) -> dict:
     seeds = [cfg.seed + k for k in range(cfg.episodes)]
     todo = [s for s in seeds if s not in {row["seed"] for row in rows}]
     envs = [SocialNavEnv(**env_cfg.gym_kwargs) for _ in range(min(cfg.batch_size, max(len(todo), 1)))]
-    plotted: list[tuple[object, str]] = []
+    pictures = out / ROLLOUTS_DIR
+    pictures.mkdir(exist_ok=True)
     bar = tqdm(total=len(seeds), initial=len(rows), unit="episode", desc=f"closed loop ({driver.name})")
     with open(out / EPISODES_FILE, "a") as sink, bar:
         for start in range(0, len(todo), len(envs)):
@@ -177,12 +180,14 @@ def evaluate_closed_loop(cfg) -> dict:
                 sink.write(json.dumps(row) + "\n")
                 sink.flush()
                 rows.append(row)
-                if len(plotted) < cfg.max_plots:
-                    plotted.append((log, f"{driver.name} · seed {seed} · {outcome(metrics)}"))
+                title = f"{driver.name} · seed {seed} · {outcome(metrics)}"
+                RolloutPicture.of(log, title).save(pictures / f"seed_{seed}.npz")
             bar.update(len(wave))
     rows = sorted((r for r in rows if r["seed"] in seeds), key=lambda r: r["seed"])
-    if plotted:
-        plot_rollouts(plotted, out / "rollouts.png")
+    # The first episodes that have a picture, whichever run drew them (a resumed run keeps the earlier ones).
+    drawn = [pictures / f"seed_{s}.npz" for s in seeds if (pictures / f"seed_{s}.npz").is_file()]
+    if drawn:
+        plot_rollouts([RolloutPicture.load(path) for path in drawn[: cfg.max_plots]], out / "rollouts.png")
     result = {
         "method": cfg.name or driver.name,
         "closed_loop": True,
