@@ -133,3 +133,36 @@ def test_policy_output_outside_the_contract_is_refused(trained, tmp_path):
     (bad / "config.json").write_text(json.dumps(config))
     with pytest.raises(ValueError, match=r"\(3,\)"):
         PolicyPredictor(bad)
+
+
+def test_policy_overrides_reach_the_loaded_policy_in_open_and_closed_loop(
+    trained, sample_dataset_root, tmp_path
+):
+    from lerobot.envs.utils import env_to_policy_features
+
+    from lerobot_autotraces.envs import AutoTracesSocialNavEnv
+    from lerobot_autotraces.eval.closed_loop_drivers import PolicyDriver
+    from lerobot_autotraces.eval.metrics import EvalError
+    from lerobot_autotraces.eval.predictors import PolicyPredictor
+
+    saved = (Path(trained["act"]) / "config.json").read_text()
+    overrides = {"n_action_steps": 3}
+    assert PolicyPredictor(trained["act"], overrides=overrides).policy.config.n_action_steps == 3
+    features = env_to_policy_features(AutoTracesSocialNavEnv(task="office"))
+    driver = PolicyDriver(trained["act"], "cpu", False, features, overrides=overrides)
+    assert driver.policy.config.n_action_steps == 3
+    metrics = evaluate(
+        EvalConfig(
+            policy=PolicyRef(path=trained["act"]),
+            dataset=DatasetRef(root=sample_dataset_root),
+            output_dir=str(tmp_path / "eval"),
+            horizons=[5],
+            max_samples=3,
+            batch_size=3,
+            policy_overrides=overrides,
+        )
+    )
+    assert metrics["policy_overrides"] == overrides
+    assert (Path(trained["act"]) / "config.json").read_text() == saved  # the checkpoint is untouched
+    with pytest.raises(EvalError, match="act policy config has no field 'num_inference_steps'"):
+        PolicyPredictor(trained["act"], overrides={"num_inference_steps": 10})

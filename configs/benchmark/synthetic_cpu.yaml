@@ -70,6 +70,10 @@ methods:
                  "--policy.crop_shape=[112,144]", --policy.pretrained_backbone_weights=null,
                  --policy.use_group_norm=true, --steps=200, --save_freq=100, --batch_size=8, --num_workers=0,
                  --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
+    # Trained with DDPM's 100 steps, sampled with DDIM in 25 (same betas and epsilon prediction) at
+    # evaluation only, open and closed loop: chosen on val, where DDIM-10 differed from DDPM-100 and
+    # DDIM-25 did not (BENCHMARKS.md), at under a third of DDPM-100's time.
+    eval_policy_overrides: {noise_scheduler_type: DDIM, num_inference_steps: 25}
   - name: constant_velocity
     baseline: constant_velocity
   - name: goal_line

@@ -17,6 +17,7 @@ import logging
 import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from lerobot.datasets import LeRobotDataset
@@ -63,6 +64,10 @@ class MethodSpec:
     learning_curve: bool = False
     # Horizons this method is evaluated at (None = the suite's); claims compare the common ones.
     horizons: list[int] | None = None
+    # Policy config fields set when its checkpoints are evaluated (open loop, learning curves, closed loop),
+    # never in training, e.g. {noise_scheduler_type: DDIM, num_inference_steps: 10}; a field the
+    # checkpoint's config lacks is refused. A finished evaluation is reused only with the same overrides.
+    eval_policy_overrides: dict[str, Any] = field(default_factory=dict)
 
 
 @dataclass
@@ -113,8 +118,9 @@ def use_synthetic_data(cfg: BenchmarkConfig) -> None:
         ]
 
 
-def _finished_evaluation(out: Path, horizons: list[int]) -> dict | None:
-    """The metrics of a complete evaluation (every horizon asked, predictions saved), else None."""
+def _finished_evaluation(out: Path, horizons: list[int], overrides: dict | None = None) -> dict | None:
+    """The metrics of a complete evaluation (every horizon asked, predictions saved, the same policy
+    overrides), else None."""
     try:
         metrics = json.loads((out / "metrics.json").read_text())
     except (OSError, ValueError):
@@ -122,6 +128,8 @@ def _finished_evaluation(out: Path, horizons: list[int]) -> dict | None:
     if not (out / "predictions.npz").is_file():
         return None
     if not isinstance(metrics, dict) or not {str(h) for h in horizons} <= set(metrics.get("horizons", {})):
+        return None
+    if metrics.get("policy_overrides", {}) != (overrides or {}):
         return None
     return metrics
 
@@ -136,9 +144,10 @@ def _evaluate_once(
     horizons: list[int],
     max_samples: int | None,
     cfg: BenchmarkConfig,
+    overrides: dict | None = None,
 ) -> dict:
     """The metrics of one method on one dataset: reused when complete, else (re)computed."""
-    finished = _finished_evaluation(out, horizons)
+    finished = _finished_evaluation(out, horizons, overrides)
     if finished is not None:
         return finished
     if out.exists():
@@ -155,6 +164,7 @@ def _evaluate_once(
         device=cfg.device,
         name=name,
         trust_remote_code=cfg.trust_remote_code,
+        policy_overrides=dict(overrides or {}),
     )
     return evaluate(eval_cfg, predictor)
 
@@ -165,11 +175,13 @@ def evaluate_method(
     """Evaluate one method on each test set whose evaluation is not complete, loading its model once."""
     predictor: Predictor | None = None
     horizons = list(method.horizons or cfg.horizons)
+    overrides = method.eval_policy_overrides
     results = []
     for test in tests:
         out = Path(cfg.output_dir) / "eval" / test.name / method.name
-        if predictor is None and checkpoint is not None and _finished_evaluation(out, horizons) is None:
-            predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code)
+        unfinished = _finished_evaluation(out, horizons, overrides) is None
+        if predictor is None and checkpoint is not None and unfinished:
+            predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code, overrides=overrides)
         results.append(
             _evaluate_once(
                 method.name,
@@ -181,6 +193,7 @@ def evaluate_method(
                 horizons,
                 cfg.max_samples,
                 cfg,
+                overrides,
             )
         )
     return results
@@ -205,6 +218,7 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
             [cfg.learning_curve_horizon],
             cfg.learning_curve_samples,
             cfg,
+            method.eval_policy_overrides,
         )
         row = metrics["horizons"][str(cfg.learning_curve_horizon)]
         points.append({"step": step, "L2": row["L2"], "L2_ci": row.get("L2_ci"), "IEAcc": row["IEAcc"]})

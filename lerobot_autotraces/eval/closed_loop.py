@@ -49,7 +49,7 @@ HIGHER_IS_BETTER = {
 
 def _settings(cfg) -> dict:
     """What makes two runs' episodes the same: a resumed run must match them."""
-    return {
+    settings = {
         "method": cfg.policy.path or cfg.baseline,
         "task": cfg.task,
         "seed": cfg.seed,
@@ -57,6 +57,9 @@ def _settings(cfg) -> dict:
         "batch_size": cfg.batch_size,
         "n_action_steps": cfg.n_action_steps,
     }
+    if cfg.policy_overrides:  # only when given: episodes run before the option existed still resume
+        settings["policy_overrides"] = cfg.policy_overrides
+    return settings
 
 
 def _make_driver(cfg, env_cfg: AutoTracesSocialNavEnv) -> Driver:
@@ -67,7 +70,9 @@ def _make_driver(cfg, env_cfg: AutoTracesSocialNavEnv) -> Driver:
             raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
         return ReferenceDriver(cfg.baseline, env_cfg.history_length)
     features = env_to_policy_features(env_cfg)
-    return PolicyDriver(cfg.policy.path, cfg.device, cfg.trust_remote_code, features, cfg.n_action_steps)
+    return PolicyDriver(
+        cfg.policy.path, cfg.device, cfg.trust_remote_code, features, cfg.n_action_steps, cfg.policy_overrides
+    )
 
 
 def _stack(observations: list[dict]) -> dict:
@@ -196,6 +201,7 @@ def evaluate_closed_loop(cfg) -> dict:
         "seeds": [row["seed"] for row in rows],
         "episode_time_s": cfg.episode_time_s,
         "n_action_steps": cfg.n_action_steps,
+        "policy_overrides": cfg.policy_overrides,
         "policy_s_per_step": float(np.mean([row["policy_s_per_step"] for row in rows])),
         "metrics": summarize(rows, cfg.bootstrap),
     }

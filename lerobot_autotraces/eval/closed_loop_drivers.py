@@ -71,8 +71,9 @@ class PolicyDriver:
         trust_remote_code: bool,
         env_features: dict,
         n_action_steps: int | None = None,
+        overrides: dict | None = None,
     ) -> None:
-        config = load_policy_config(path, device, trust_remote_code)
+        config = load_policy_config(path, device, trust_remote_code, overrides)
         try:
             check_policy_features(config.input_features, env_features)
         except ValueError as err:

@@ -73,6 +73,7 @@ def run_closed_loop(spec: ClosedLoopSpec, checkpoints: dict[str, Path | None], o
     if not drivers:
         raise ValueError("closed_loop runs nothing: name methods or references.")
     reference = spec.compare_to or next(iter(drivers))
+    overrides = {m.name: m.eval_policy_overrides for m in cfg.methods}
     results = {}
     for name in [reference, *[n for n in drivers if n != reference]]:
         path, baseline = drivers[name]
@@ -86,6 +87,7 @@ def run_closed_loop(spec: ClosedLoopSpec, checkpoints: dict[str, Path | None], o
             episode_time_s=spec.episode_time_s,
             batch_size=spec.batch_size,
             n_action_steps=spec.n_action_steps if path else None,
+            policy_overrides=dict(overrides.get(name, {})) if path else {},
             output_dir=str(out / name),
             name=name,
             device=cfg.device,

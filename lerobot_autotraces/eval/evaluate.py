@@ -14,6 +14,7 @@ import os
 import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -92,6 +93,10 @@ class EvalConfig:
     name: str | None = None
     # Let the policy's backbone run its own modelling code (a checkpoint can never ask for it).
     trust_remote_code: bool = False
+    # Policy config fields set when the checkpoint is loaded, for this evaluation only (open and closed
+    # loop), e.g. --policy_overrides='{noise_scheduler_type: DDIM, num_inference_steps: 10}'; a field the
+    # checkpoint's config lacks is refused.
+    policy_overrides: dict[str, Any] = field(default_factory=dict)
     # Resamples of recordings for the confidence intervals (0: no intervals).
     bootstrap_resamples: int = 2000
     # Seed of those resamples (the intervals are reproducible).
@@ -185,7 +190,9 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     if predictor is None:
         config = None
         if cfg.policy.path is not None and cfg.baseline is None:
-            config = load_policy_config(cfg.policy.path, cfg.device, cfg.trust_remote_code)
+            config = load_policy_config(
+                cfg.policy.path, cfg.device, cfg.trust_remote_code, cfg.policy_overrides
+            )
             source = f"the checkpoint {cfg.policy.path}"
             check_method_history(source, expected_state(config), width, cfg.dataset.root)
         predictor = make_predictor(
@@ -300,6 +307,7 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
         "throughput_trajectories_per_s": trajectories / predict_seconds if predict_seconds else 0.0,
         "generates_tokens": predictor.generates_tokens,
         "device": cfg.device,
+        "policy_overrides": cfg.policy_overrides,
     }
     if cfg.compare_to:
         metrics["comparison"] = {

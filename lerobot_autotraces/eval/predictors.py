@@ -2,8 +2,9 @@
 
 import logging
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -67,14 +68,28 @@ class BaselinePredictor(Predictor):
 
 
 def load_policy_config(
-    path: str | Path, device: str = "cpu", trust_remote_code: bool = False
+    path: str | Path,
+    device: str = "cpu",
+    trust_remote_code: bool = False,
+    overrides: dict[str, Any] | None = None,
 ) -> PreTrainedConfig:
-    """The checkpoint's config alone: enough to refuse a mismatched dataset before loading any weights."""
+    """The checkpoint's config alone: enough to refuse a mismatched dataset before loading any weights.
+
+    `overrides`: config fields set for this evaluation only (e.g. a Diffusion checkpoint sampled with
+    {noise_scheduler_type: DDIM, num_inference_steps: 10}); the checkpoint on disk is left as it is.
+    """
     register_third_party_plugins()
     config = PreTrainedConfig.from_pretrained(path)
     config.device = device
     if hasattr(config, "trust_remote_code"):
         config.trust_remote_code = trust_remote_code  # the user's word, never the checkpoint's
+    known = {f.name for f in fields(config)}
+    for key, value in (overrides or {}).items():
+        if key not in known:
+            raise EvalError(
+                f"{path}: a {config.type} policy config has no field {key!r} to override at evaluation."
+            )
+        setattr(config, key, value)
     return config
 
 
@@ -97,9 +112,10 @@ class PolicyPredictor(Predictor):
         device: str = "cpu",
         trust_remote_code: bool = False,
         config: PreTrainedConfig | None = None,
+        overrides: dict[str, Any] | None = None,
     ):
         if config is None:
-            config = load_policy_config(path, device, trust_remote_code)
+            config = load_policy_config(path, device, trust_remote_code, overrides)
         action = config.output_features.get(ACTION_KEY)
         if action is None or tuple(action.shape) != (3,):
             shape = None if action is None else tuple(action.shape)
