@@ -1,5 +1,6 @@
-"""Stock lerobot-eval runs a stock ACT checkpoint in `--env.type=autotraces_social_nav` (installed plugin, no
-extra flag), and refuses a policy whose inputs the environment does not give, naming them."""
+"""Stock lerobot-eval runs stock ACT and Diffusion checkpoints and AutoTraces in
+`--env.type=autotraces_social_nav` (installed plugin, no extra flag), and refuses a policy whose inputs the
+environment does not give, naming them."""
 
 import json
 import subprocess
@@ -57,6 +58,27 @@ def test_lerobot_eval_names_the_inputs_the_environment_lacks(act_checkpoint, tmp
     result = _eval(act_checkpoint, tmp_path / "eval", "--env.history_length=7")
     assert result.returncode != 0
     assert "observation.state: the policy expects (18,), the environment gives (16,)" in result.stderr
+
+
+def test_lerobot_eval_runs_diffusion_in_the_environment(sample_dataset_root, tmp_path):
+    """Stock Diffusion (a small UNet) keeps its own two-frame history in LeRobot's loop."""
+    checkpoint = _train(
+        sample_dataset_root,
+        tmp_path,
+        "--policy.type=diffusion",
+        "--policy.pretrained_backbone_weights=null",
+        "--policy.down_dims=[32,64]",
+        "--policy.n_obs_steps=2",
+        "--policy.horizon=8",
+        "--policy.n_action_steps=4",
+        "--policy.use_group_norm=true",
+    )
+    result = _eval(
+        checkpoint, tmp_path / "eval", "--policy.noise_scheduler_type=DDIM", "--policy.num_inference_steps=5"
+    )
+    assert result.returncode == 0, result.stderr[-3000:]
+    info = json.loads((tmp_path / "eval" / "eval_info.json").read_text())
+    assert info["overall"]["n_episodes"] == 2 and len(info["overall"]["video_paths"]) == 2
 
 
 @pytest.fixture(scope="module")
