@@ -151,6 +151,8 @@ def test_policy_overrides_reach_the_loaded_policy_in_open_and_closed_loop(
     features = env_to_policy_features(AutoTracesSocialNavEnv(task="office"))
     driver = PolicyDriver(trained["act"], "cpu", False, features, overrides=overrides)
     assert driver.policy.config.n_action_steps == 3
+    replanning = PolicyDriver(trained["act"], "cpu", False, features, n_action_steps=2, overrides=overrides)
+    assert replanning.policy.config.n_action_steps == 2  # the closed loop's own re-planning setting wins
     metrics = evaluate(
         EvalConfig(
             policy=PolicyRef(path=trained["act"]),

@@ -73,15 +73,13 @@ class PolicyDriver:
         n_action_steps: int | None = None,
         overrides: dict | None = None,
     ) -> None:
+        if n_action_steps is not None:  # one more evaluation-only field, refused where the policy lacks it
+            overrides = {**(overrides or {}), "n_action_steps": n_action_steps}
         config = load_policy_config(path, device, trust_remote_code, overrides)
         try:
             check_policy_features(config.input_features, env_features)
         except ValueError as err:
             raise EvalError(str(err)) from err
-        if n_action_steps is not None:
-            if not hasattr(config, "n_action_steps"):
-                raise EvalError(f"{path}: a {config.type} policy has no n_action_steps to set.")
-            config.n_action_steps = n_action_steps
         self.policy = get_policy_class(config.type).from_pretrained(path, config=config).eval()
         self.pre, self.post = make_pre_post_processors(
             config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}
