@@ -15,7 +15,7 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from ..envs import SocialNavEnv, check_policy_features
 from ..geometry import split_state
 from .metrics import EvalError
-from .predictors import load_policy_config
+from .predictors import load_policy_config, method_name
 
 # Cruise speed of straight_to_goal (m/s): the world's expert drives 0.95-1.19 m/s on average.
 CRUISE_SPEED_MPS = 1.1
@@ -84,7 +84,7 @@ class PolicyDriver:
         self.pre, self.post = make_pre_post_processors(
             config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}
         )
-        self.name = config.type if config.type != "autotraces" else f"autotraces-{config.trajectory_mode}"
+        self.name = method_name(config)
         self.config = config
 
     def reset(self) -> None:

@@ -67,6 +67,11 @@ class BaselinePredictor(Predictor):
         }
 
 
+def method_name(config: PreTrainedConfig) -> str:
+    """How reports name a checkpoint: its policy type, and for AutoTraces its trajectory mode."""
+    return config.type if config.type != "autotraces" else f"autotraces-{config.trajectory_mode}"
+
+
 def load_policy_config(
     path: str | Path,
     device: str = "cpu",
@@ -128,7 +133,7 @@ class PolicyPredictor(Predictor):
         self.pre, self.post = make_pre_post_processors(
             config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}
         )
-        self.name = config.type if config.type != "autotraces" else f"autotraces-{config.trajectory_mode}"
+        self.name = method_name(config)
         self.config = config
         self.observation_delta_indices = config.observation_delta_indices
         is_autotraces = config.type == "autotraces"
