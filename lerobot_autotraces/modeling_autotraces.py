@@ -46,7 +46,6 @@ logger = logging.getLogger(__name__)
 WEIGHTS_FILE = "model.safetensors"
 # Vision features of the live clip (B, frames, n, D), kept frame by frame since `reset()`.
 LIVE_FRAME_FEATURES_KEY = "autotraces.live_frame_features"
-DTYPES = {"float32": torch.float32, "bfloat16": torch.bfloat16, "float16": torch.float16}
 # Settings that decide which weights exist and what they mean: an init_checkpoint must share them.
 MODULE_SETTINGS = (
     "backbone",
@@ -77,7 +76,7 @@ def _quantization_config(config: AutoTracesConfig):
         load_in_4bit=True,
         bnb_4bit_quant_type="nf4",
         bnb_4bit_use_double_quant=True,
-        bnb_4bit_compute_dtype=DTYPES[config.dtype] if config.dtype != "float32" else torch.bfloat16,
+        bnb_4bit_compute_dtype=getattr(torch, config.dtype) if config.dtype != "float32" else torch.bfloat16,
         llm_int8_skip_modules=["vision_tower", "multi_modal_projector", "lm_head"],
     )
 
@@ -106,7 +105,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         self.trajectory_mode = trajectory_mode(config.trajectory_mode)
         backbone = load_backbone(
             config.backbone,
-            dtype=DTYPES[config.dtype],
+            dtype=getattr(torch, config.dtype),
             quantization_config=_quantization_config(config),
             attn_implementation=config.attn_implementation,
             revision=config.backbone_revision,
@@ -281,7 +280,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if video.dim() != 4 or LIVE_FRAME_FEATURES_KEY in batch:
             return batch
         with torch.no_grad():
-            pixels = self._processed(video[:, None]).to(self.device, DTYPES[self.config.dtype])
+            pixels = self._processed(video[:, None]).to(self.device, getattr(torch, self.config.dtype))
             features = self.backbone.frame_embeds(pixels)[:, 0]
         return {**batch, LIVE_FRAME_FEATURES_KEY: self._frames.push(features)}
 
