@@ -168,3 +168,27 @@ def test_policy_overrides_reach_the_loaded_policy_in_open_and_closed_loop(
     assert (Path(trained["act"]) / "config.json").read_text() == saved  # the checkpoint is untouched
     with pytest.raises(EvalError, match="act policy config has no field 'num_inference_steps'"):
         PolicyPredictor(trained["act"], overrides={"num_inference_steps": 10})
+
+
+def test_an_evaluation_time_inference_horizon_reaches_the_saved_prompt_step(trained, sample_dataset_root):
+    """The saved preprocessor keeps the trained `inference_horizon`; an override must reach its prompts."""
+    from lerobot.envs.utils import env_to_policy_features
+
+    from lerobot_autotraces.envs import AutoTracesSocialNavEnv, SocialNavEnv
+    from lerobot_autotraces.eval.closed_loop import _stack
+    from lerobot_autotraces.eval.closed_loop_drivers import PolicyDriver
+    from lerobot_autotraces.eval.predictors import PolicyPredictor
+
+    overrides = {"inference_horizon": 3}
+    predictor = PolicyPredictor(trained["point"], overrides=overrides)
+    assert predictor.policy.config.inference_horizon == 3
+    env_cfg = AutoTracesSocialNavEnv(task="office")
+    driver = PolicyDriver(
+        trained["point"], "cpu", False, env_to_policy_features(env_cfg), n_action_steps=2, overrides=overrides
+    )
+    env = SocialNavEnv(**env_cfg.gym_kwargs)
+    observation, _ = env.reset(seed=0)
+    driver.reset()
+    motion = driver.act(_stack([observation]), [env])  # the policy refuses prompts its config did not ask for
+    assert motion.shape == (1, 3)
+    assert driver.policy.last_prediction.horizons.tolist() == [3]

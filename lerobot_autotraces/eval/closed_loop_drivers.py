@@ -15,7 +15,7 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from ..envs import SocialNavEnv, check_policy_features
 from ..geometry import split_state
 from .metrics import EvalError
-from .predictors import load_policy_config, method_name
+from .predictors import load_policy_config, method_name, preprocessor_overrides
 
 # Cruise speed of straight_to_goal (m/s): the world's expert drives 0.95-1.19 m/s on average.
 CRUISE_SPEED_MPS = 1.1
@@ -82,7 +82,7 @@ class PolicyDriver:
             raise EvalError(str(err)) from err
         self.policy = get_policy_class(config.type).from_pretrained(path, config=config).eval()
         self.pre, self.post = make_pre_post_processors(
-            config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}
+            config, pretrained_path=str(path), preprocessor_overrides=preprocessor_overrides(config, device)
         )
         self.name = method_name(config)
         self.config = config

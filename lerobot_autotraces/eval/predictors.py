@@ -98,6 +98,16 @@ def load_policy_config(
     return config
 
 
+def preprocessor_overrides(config: PreTrainedConfig, device: str) -> dict[str, dict[str, Any]]:
+    """Overrides for a checkpoint's saved preprocessor: the device and, for AutoTraces, the prompt step's
+    `inference_horizon`, which the saved step keeps from training; without it an evaluation-time
+    `inference_horizon` would not reach the prompts (and the policy would refuse them)."""
+    overrides: dict[str, dict[str, Any]] = {"device_processor": {"device": device}}
+    if config.type == "autotraces":
+        overrides["autotraces_prompt"] = {"inference_horizon": config.inference_horizon}
+    return overrides
+
+
 def expected_state(config: PreTrainedConfig) -> tuple[int | None, int | None]:
     """(history_length L, `observation.state` width 2L+2) the checkpoint was trained on; None if unknown."""
     state = config.input_features.get(STATE_KEY) if config.input_features else None
@@ -131,7 +141,7 @@ class PolicyPredictor(Predictor):
         self.policy = get_policy_class(config.type).from_pretrained(path, config=config)
         self.policy.eval()
         self.pre, self.post = make_pre_post_processors(
-            config, pretrained_path=str(path), preprocessor_overrides={"device_processor": {"device": device}}
+            config, pretrained_path=str(path), preprocessor_overrides=preprocessor_overrides(config, device)
         )
         self.name = method_name(config)
         self.config = config
