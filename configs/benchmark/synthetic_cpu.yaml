@@ -2,9 +2,13 @@
 #   HF_HUB_OFFLINE=1 autotraces-benchmark --config_path=configs/benchmark/synthetic_cpu.yaml
 # world (SCAND-style bags) -> autotraces-convert (train / val / test by recording) -> geometric rationales
 # -> stage 1 -> every method through stock lerobot-train -> evaluation on the held-out split and the
-# held-out `office` family (>= 200 samples each) -> claims with paired intervals, learning curves on val.
-# Budgets (steps x batch) are stated per method; the recipe is the demo's, chosen on validation
-# (configs/benchmark/demo_validation.yaml). Horizons 5, 8, 10 are trained; 15 and 20 never are.
+# held-out `office` family (>= 200 samples each) -> claims with paired intervals, learning curves on val
+# -> closed loop on 16 seeded `office` episodes. Sized for 2 hours on 2 cores (BENCHMARKS.md).
+# Budgets (steps x batch) are stated per method. The recipe is the one chosen on validation
+# (configs/benchmark/demo_validation.yaml), at the budgets it was chosen at: stage 2 100 x 2, the text
+# baseline 40 x 2 at its own peak rate (3e-4) without the text-head boost it was worse with.
+# Horizons 5, 8, 10 are trained; 15 and 20 never are. The paper's coordinates-only PointEncoder against
+# the countdown: configs/benchmark/synthetic_cpu_countdown.yaml, after this suite.
 name: synthetic_cpu
 output_dir: outputs/benchmark/synthetic_cpu
 synthetic: {families: "corridor,plaza,street", episodes: 40, held_out_family: office, held_out_episodes: 12,
@@ -21,46 +25,39 @@ methods:
     train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
                  --policy.optimizer_lr=0.001, --steps=40, --save_freq=40, --batch_size=2, --num_workers=0,
                  --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
-  - name: autotraces-point             # stage 1 + 150 steps x batch 2
+  - name: autotraces-point             # stage 1 + 100 steps x batch 2
     learning_curve: true
+    # Closed loop: asked for the 5 motions it executes before re-planning (open loop asks each T itself).
+    eval_policy_overrides: {inference_horizon: 5}
     train_args: ["--policy.path={checkpoint:autotraces-stage1}", --policy.stage=2, --policy.optimizer_lr=0.001,
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
-                 --policy.point_loss_weight=0.2, --steps=150, --save_freq=50, --batch_size=2, --num_workers=0,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=25, --batch_size=2, --num_workers=0,
                  --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
-  - name: autotraces-point-without-cot # 150 steps x batch 2, no stage 1 (Fig. 4)
+  - name: autotraces-point-without-cot # 100 steps x batch 2, no stage 1 (Fig. 4)
     horizons: [5, 8, 10]               # the trained horizons (Fig. 4)
     train_args: [--policy.type=autotraces, --policy.backbone=smollm2, --policy.video_frames=4,
                  --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
-                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
-                 --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
+                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=100,
+                 --save_freq=100, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
-  - name: autotraces-stage1-coordinates-only  # stage 1 of the paper's PointEncoder (no countdown input)
-    evaluate: false
-    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
-                 --policy.point_time_encoding=false, --policy.optimizer_lr=0.001, --steps=40, --save_freq=40,
-                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
-  - name: autotraces-point-coordinates-only  # the paper's PointEncoder (no countdown), stage 1 + 150 x 2
-    train_args: ["--policy.path={checkpoint:autotraces-stage1-coordinates-only}", --policy.stage=2,
-                 --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
-                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
-                 --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
-                 --policy.push_to_hub=false]
-  - name: autotraces-fixed             # one pass, fixed length (Fig. 5), stage 1 + 150 x 2
+  - name: autotraces-fixed             # one pass, fixed length (Fig. 5), stage 1 + 100 x 2
     horizons: [5, 8, 10]               # the trained horizons (Fig. 5)
     # init_checkpoint, not --policy.path: the latter would keep stage 1's `point` prompt step.
     train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:autotraces-stage1}",
                  --policy.stage=2, --policy.trajectory_mode=fixed, --policy.backbone=smollm2,
                  --policy.video_frames=4, --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
-                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=150,
-                 --save_freq=150, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
+                 --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=100,
+                 --save_freq=100, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
-  - name: llava-video-text             # 60 steps x batch 2 (a text step costs ~2.5 point steps)
+  - name: llava-video-text             # 40 steps x batch 2 (a text step costs ~2.5 point steps)
     learning_curve: true
     horizons: [5, 10]                  # ~17 ms per token and trajectory: T = 20 would cost ~40 min alone
+    # Closed loop: asked for the 5 motions it executes (~60 tokens a plan instead of ~140 at T = 10).
+    eval_policy_overrides: {inference_horizon: 5}
     train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
-                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.001,
-                 --policy.optimizer_text_head_lr_scale=10, --steps=60, --save_freq=20, --batch_size=2,
-                 --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.0003, --steps=40,
+                 --save_freq=20, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
+                 --policy.push_to_hub=false]
   - name: act                          # 400 steps x batch 8
     train_args: [--policy.type=act, --policy.pretrained_backbone_weights=null, --policy.chunk_size=20,
                  --policy.n_action_steps=20, --steps=400, --save_freq=400, --batch_size=8, --num_workers=0,
@@ -68,7 +65,7 @@ methods:
   - name: diffusion                    # 200 steps x batch 8 (~5.5 s a step on 2 cores: 400 would take 37 min)
     train_args: [--policy.type=diffusion, --policy.horizon=24, --policy.n_action_steps=20, --policy.n_obs_steps=2,
                  "--policy.crop_shape=[112,144]", --policy.pretrained_backbone_weights=null,
-                 --policy.use_group_norm=true, --steps=200, --save_freq=100, --batch_size=8, --num_workers=0,
+                 --policy.use_group_norm=true, --steps=200, --save_freq=200, --batch_size=8, --num_workers=0,
                  --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
     # Trained with DDPM's 100 steps, sampled with DDIM in 25 (same betas and epsilon prediction) at
     # evaluation only, open and closed loop: chosen on val, where DDIM-10 differed from DDPM-100 and
@@ -83,7 +80,6 @@ claims:
   - {better: autotraces-point, worse: llava-video-text, metric: IEAcc, source: paper Table 1}
   - {better: autotraces-point, worse: autotraces-point-without-cot, metric: L2, source: paper Fig. 4}
   - {better: autotraces-point, worse: autotraces-fixed, metric: L2, source: paper Fig. 5}
-  - {better: autotraces-point, worse: autotraces-point-coordinates-only, metric: IEAcc, source: countdown}
   - {better: autotraces-point, worse: act, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: diffusion, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: constant_velocity, metric: L2, source: baseline}
