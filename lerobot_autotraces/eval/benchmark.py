@@ -10,11 +10,14 @@ A suite may build its own data from the synthetic world (`synthetic:`), run its 
 training stage only (`evaluate: false`) and draw validation learning curves (`learning_curve: true`).
 Finished trainings (a `last` checkpoint at the configured step) and complete evaluations are skipped on
 rerun; an interrupted training resumes from its last checkpoint, so a suite resumes where it stopped.
+Names become folder names, so the suite's, its methods' and its test sets' must be names (letters, digits,
+`-`, `_`, `.`, not starting with a dot), unique; they, the claims and the closed-loop section are checked
+before any data is built or any training starts, and a rerun removes only folders under output_dir that
+the suite writes (`owned_paths.remove_owned`), never a symbolic link.
 """
 
 import json
 import logging
-import shutil
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -25,14 +28,15 @@ from lerobot.datasets import LeRobotDataset
 from ..camera import CameraModel
 from ..cli import command
 from ..dataset_contract import read_navigation_metadata
-from .claims import ClaimSpec, check_claim, claims_table
+from .claims import ClaimSpec, check_claim, check_claims, claims_table
 from .closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec, run_closed_loop
 from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
+from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
 from .report import write_tables
 from .synthetic_data import SyntheticDataSpec, prepare_synthetic_data
-from .training_runs import resolve_checkpoint_refs, saved_checkpoints, train_method
+from .training_runs import resolve_checkpoint_refs, run_files, saved_checkpoints, train_method
 
 logger = logging.getLogger(__name__)
 
@@ -118,6 +122,66 @@ def use_synthetic_data(cfg: BenchmarkConfig) -> None:
         ]
 
 
+# What a suite writes directly under output_dir besides OUT/<test>/ (synthetic data: raw/, data/).
+SUITE_ENTRIES = frozenset(
+    {"runs", "eval", "learning_curves", "closed_loop", "raw", "data", "benchmark.json", "learning_curve.png"}
+)
+
+
+def _runs_root(cfg: BenchmarkConfig) -> Path:
+    return Path(cfg.output_dir) / "runs"
+
+
+def _eval_root(cfg: BenchmarkConfig) -> Path:
+    return Path(cfg.output_dir) / "eval"
+
+
+def _curves_root(cfg: BenchmarkConfig) -> Path:
+    return Path(cfg.output_dir) / "learning_curves"
+
+
+def _closed_loop_root(cfg: BenchmarkConfig) -> Path:
+    return Path(cfg.output_dir) / "closed_loop"
+
+
+def _trained(method: MethodSpec) -> bool:
+    return not (method.baseline or method.checkpoint)
+
+
+def check_suite(cfg: BenchmarkConfig) -> None:
+    """Refuse, before any data is built or training starts, what would make the suite write or remove
+    outside its output_dir or fail after hours: names that are no names or given twice, claims naming a
+    method it does not evaluate or an unknown metric, a closed-loop section naming what it does not train,
+    and a folder it would remove that is a symbolic link or lies outside output_dir."""
+    check_name("suite", cfg.name)
+    check_unique_names("method", [m.name for m in cfg.methods])
+    check_unique_names("test set", [t.name for t in cfg.test_datasets])
+    for test in cfg.test_datasets:  # OUT/<test>/ holds its report, beside the suite's own folders
+        if test.name.lower() in SUITE_ENTRIES:
+            raise ValueError(
+                f"test set name {test.name!r} is taken by the suite's own {test.name} under output_dir; "
+                f"choose another (taken: {sorted(SUITE_ENTRIES)})"
+            )
+    evaluated = [m.name for m in cfg.methods if m.evaluate]
+    check_claims(cfg.claims, evaluated)
+    if cfg.closed_loop is not None:
+        trained = [m.name for m in cfg.methods if m.evaluate and m.baseline is None]
+        check_closed_loop_spec(cfg.closed_loop, trained)
+    for method in cfg.methods:
+        if _trained(method):
+            for path in run_files(_runs_root(cfg) / method.name):
+                check_owned(path, _runs_root(cfg))
+        if method.learning_curve:
+            check_owned(_curves_root(cfg) / method.name, _curves_root(cfg))
+        if method.evaluate:
+            for test in cfg.test_datasets:
+                check_owned(_eval_root(cfg) / test.name / method.name, _eval_root(cfg))
+    if cfg.closed_loop is not None:
+        runs = evaluated if cfg.closed_loop.methods is None else cfg.closed_loop.methods
+        for name in [*runs, *cfg.closed_loop.references]:
+            check_owned(_closed_loop_root(cfg) / name, _closed_loop_root(cfg))
+
+
 def _finished_evaluation(out: Path, horizons: list[int], overrides: dict | None = None) -> dict | None:
     """The metrics of a complete evaluation (every horizon asked, predictions saved, the same policy
     overrides), else None."""
@@ -145,14 +209,18 @@ def _evaluate_once(
     max_samples: int | None,
     cfg: BenchmarkConfig,
     overrides: dict | None = None,
+    root: Path | None = None,
 ) -> dict:
-    """The metrics of one method on one dataset: reused when complete, else (re)computed."""
+    """The metrics of one method on one dataset: reused when complete, else (re)computed (an incomplete
+    evaluation is removed first, only if it lies inside `root`, default the suite's eval/)."""
+    root = _eval_root(cfg) if root is None else root
+    check_owned(out, root)
     finished = _finished_evaluation(out, horizons, overrides)
     if finished is not None:
         return finished
     if out.exists():
         logger.info("%s: re-running the incomplete evaluation in %s", name, out)
-        shutil.rmtree(out)
+        remove_owned(out, root)
     eval_cfg = EvalConfig(
         policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
         baseline=baseline,
@@ -178,7 +246,7 @@ def evaluate_method(
     overrides = method.eval_policy_overrides
     results = []
     for test in tests:
-        out = Path(cfg.output_dir) / "eval" / test.name / method.name
+        out = _eval_root(cfg) / test.name / method.name
         unfinished = _finished_evaluation(out, horizons, overrides) is None
         if predictor is None and checkpoint is not None and unfinished:
             predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code, overrides=overrides)
@@ -207,7 +275,7 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
         )
     points = []
     for step, checkpoint in saved_checkpoints(run_dir):
-        out = Path(cfg.output_dir) / "learning_curves" / method.name / f"{step:06d}"
+        out = _curves_root(cfg) / method.name / f"{step:06d}"
         metrics = _evaluate_once(
             f"{method.name}@{step}",
             None,
@@ -219,6 +287,7 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
             cfg.learning_curve_samples,
             cfg,
             method.eval_policy_overrides,
+            root=_curves_root(cfg),
         )
         row = metrics["horizons"][str(cfg.learning_curve_horizon)]
         points.append({"step": step, "L2": row["L2"], "L2_ci": row.get("L2_ci"), "IEAcc": row["IEAcc"]})
@@ -228,7 +297,7 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
 def _train_all(cfg: BenchmarkConfig) -> dict[str, Path | None]:
     checkpoints: dict[str, Path | None] = {}
     for method in cfg.methods:
-        if method.baseline or method.checkpoint:
+        if not _trained(method):
             checkpoints[method.name] = Path(method.checkpoint) if method.checkpoint else None
             continue
         if cfg.train_dataset is None:
@@ -238,7 +307,8 @@ def _train_all(cfg: BenchmarkConfig) -> dict[str, Path | None]:
             resolve_checkpoint_refs(method.train_args, checkpoints),
             cfg.train_dataset.repo_id,
             cfg.train_dataset.root,
-            Path(cfg.output_dir) / "runs" / method.name,
+            _runs_root(cfg) / method.name,
+            runs_root=_runs_root(cfg),
         )
     return checkpoints
 
@@ -248,7 +318,7 @@ def _write_test_report(test: DatasetSpec, rows: list[dict], methods: list[Method
     out = Path(cfg.output_dir) / test.name
     out.mkdir(parents=True, exist_ok=True)
     write_tables(rows, out)
-    eval_dir = Path(cfg.output_dir) / "eval" / test.name
+    eval_dir = _eval_root(cfg) / test.name
     checked = [check_claim(claim, eval_dir) for claim in cfg.claims]
     if checked:
         text = (
@@ -276,18 +346,16 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
 
     Returns the metrics of every evaluated method per test set.
     """
+    check_suite(cfg)
     if cfg.synthetic is not None:
         use_synthetic_data(cfg)
+        check_suite(cfg)  # again with the test sets it added
     evaluated = [m for m in cfg.methods if m.evaluate]
     if not evaluated or not cfg.test_datasets:
         raise ValueError("A benchmark needs at least one evaluated method and one test dataset.")
-    if cfg.closed_loop is not None:
-        check_closed_loop_spec(cfg.closed_loop, [m.name for m in evaluated if m.baseline is None])
     checkpoints = _train_all(cfg)
     curves = {
-        m.name: learning_curve(m, Path(cfg.output_dir) / "runs" / m.name, cfg)
-        for m in cfg.methods
-        if m.learning_curve
+        m.name: learning_curve(m, _runs_root(cfg) / m.name, cfg) for m in cfg.methods if m.learning_curve
     }
     if curves:
         plot_learning_curves(curves, cfg.learning_curve_horizon, Path(cfg.output_dir) / "learning_curve.png")
@@ -300,7 +368,7 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
     summary = {"results": results, "claims": claims, "learning_curves": curves}
     if cfg.closed_loop is not None:
         trained = {m.name: checkpoints[m.name] for m in evaluated}
-        closed = run_closed_loop(cfg.closed_loop, trained, Path(cfg.output_dir) / "closed_loop", cfg)
+        closed = run_closed_loop(cfg.closed_loop, trained, _closed_loop_root(cfg), cfg)
         summary["closed_loop"] = closed
     (Path(cfg.output_dir) / "benchmark.json").write_text(json.dumps(summary, indent=2))
     return results

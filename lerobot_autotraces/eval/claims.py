@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from .metrics import compare_predictions
+from .metrics import PAIRED_METRICS, compare_predictions
 from .report import difference_cells
 
 VERDICTS = ("holds", "does not hold", "within noise")
@@ -24,6 +24,24 @@ class ClaimSpec:
     metric: str = "L2"
     # Where the claim comes from (shown in the table), e.g. "paper Table 1".
     source: str = ""
+
+
+def check_claims(claims: list[ClaimSpec], evaluated: list[str]) -> None:
+    """Refuse, before any training, a claim naming a method the suite does not evaluate or an unknown
+    metric (names are case-sensitive: `l2` is not `L2`)."""
+    metrics = list(PAIRED_METRICS)
+    for claim in claims:
+        said = f"claim {claim.better!r} beats {claim.worse!r}"
+        missing = [name for name in (claim.better, claim.worse) if name not in evaluated]
+        if missing:
+            raise ValueError(
+                f"{said}: {missing} not among the suite's evaluated methods {evaluated} (a claim compares "
+                "two evaluated methods)"
+            )
+        if claim.metric not in metrics:
+            raise ValueError(
+                f"{said}: metric {claim.metric!r} is not one of {metrics} (metric names are case-sensitive)"
+            )
 
 
 def check_claim(claim: ClaimSpec, eval_dir: Path) -> dict[str, Any]:

@@ -21,6 +21,7 @@ from tqdm import tqdm
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
 from .closed_loop_drivers import REFERENCES, Driver, PolicyDriver, ReferenceDriver
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
+from .owned_paths import remove_owned
 from .rollout_plots import RolloutPicture, outcome, plot_rollouts
 
 logger = logging.getLogger(__name__)
@@ -165,7 +166,7 @@ def evaluate_closed_loop(cfg) -> dict:
     """Run `cfg.episodes` seeded episodes of `cfg.task` with one method; write and return its metrics."""
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    (out / METRICS_FILE).unlink(missing_ok=True)
+    remove_owned(out / METRICS_FILE, out)  # an earlier run's: written again once these episodes are in
     env_cfg = AutoTracesSocialNavEnv(task=cfg.task, episode_time_s=cfg.episode_time_s)
     driver = _make_driver(cfg, env_cfg)
     settings = _settings(cfg)

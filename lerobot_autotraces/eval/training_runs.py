@@ -4,7 +4,6 @@ import json
 import logging
 import os
 import re
-import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -12,6 +11,8 @@ from pathlib import Path
 from lerobot.configs.train import TRAIN_CONFIG_NAME
 from lerobot.utils.constants import TRAINING_STEP
 from tqdm import tqdm
+
+from .owned_paths import check_owned, remove_owned
 
 logger = logging.getLogger(__name__)
 
@@ -126,18 +127,32 @@ def _check_same_arguments(name: str, args: list[str], run_dir: Path) -> None:
         )
 
 
+def run_files(run_dir: Path) -> list[Path]:
+    """A run's folder, log and recorded arguments: what a rerun of the suite may remove."""
+    return [run_dir, run_dir.parent / f"{run_dir.name}.log", run_dir.parent / f"{run_dir.name}.args.json"]
+
+
 def train_method(
-    name: str, train_args: list[str], dataset_repo_id: str, dataset_root: str, run_dir: Path
+    name: str,
+    train_args: list[str],
+    dataset_repo_id: str,
+    dataset_root: str,
+    run_dir: Path,
+    runs_root: Path | None = None,
 ) -> Path:
     """Run stock lerobot-train for one method until its last checkpoint is at the configured step.
 
     A finished run with the same arguments is reused; an interrupted one resumes from its last complete
-    checkpoint (LeRobot's `--resume`), or starts afresh when it saved none.
+    checkpoint (LeRobot's `--resume`), or starts afresh when it saved none. Nothing outside `runs_root`
+    (the suite's `runs/`, default the run's parent folder) is ever removed, nor a symbolic link.
     """
+    root = run_dir.parent if runs_root is None else runs_root
+    for path in run_files(run_dir):
+        check_owned(path, root)  # before anything is read or written there
     log = run_dir.parent / f"{run_dir.name}.log"
     step = _saved_step(run_dir)
     if step is None:
-        (run_dir.parent / f"{run_dir.name}.args.json").unlink(missing_ok=True)
+        remove_owned(run_dir.parent / f"{run_dir.name}.args.json", root)
     _check_same_arguments(name, [*train_args, dataset_repo_id, str(dataset_root)], run_dir)
     if step is not None:
         target = _configured_steps(train_args, run_dir)
@@ -152,8 +167,8 @@ def train_method(
         if run_dir.exists():
             # Killed before its first checkpoint: lerobot-train refuses an existing output dir.
             logger.info("%s: removing the run in %s, which saved no checkpoint", name, run_dir)
-            shutil.rmtree(run_dir)
-        log.unlink(missing_ok=True)
+            remove_owned(run_dir, root)
+        remove_owned(log, root)
         args = [
             *train_args,
             f"--dataset.repo_id={dataset_repo_id}",
