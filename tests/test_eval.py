@@ -65,8 +65,11 @@ def test_baseline_evaluation_writes_the_documented_outputs(sample_dataset_root, 
         assert set(row) == HORIZON_KEYS
         assert isinstance(row["L2"], float) and isinstance(row["n"], int) and row["n"] > 0
     assert set(on_disk["latency_ms"]) == {"p50", "p95"}
+    assert set(on_disk["spread"]) == set(on_disk["sensitivity"]["horizons"]) == {"5", "8", "10"}
     assert metrics["horizons"]["10"]["n"] < metrics["horizons"]["5"]["n"]  # needs 10 real future steps
-    assert "| constant_velocity |" in (tmp_path / "metrics.md").read_text()
+    report = (tmp_path / "metrics.md").read_text()
+    assert "| constant_velocity |" in report and "## Prediction spread" in report
+    assert "## Input sensitivity" in report
     assert (tmp_path / "metrics.csv").read_text().count("constant_velocity") == 3
     for plot in ("cases.png", "l2_vs_horizon.png"):
         assert (tmp_path / plot).stat().st_size > 10_000
@@ -118,6 +121,18 @@ def test_evaluator_runs_each_checkpoint_kind(trained, sample_dataset_root, tmp_p
     if kind == "point":
         assert metrics["generates_tokens"] and metrics["horizons"]["5"]["TPR"] > 0
     assert metrics["latency_ms"]["p95"] >= metrics["latency_ms"]["p50"] > 0
+    # Every report says how far the predictions spread and move when an input is withheld.
+    sensitivity = metrics["sensitivity"]
+    assert sensitivity["samples"] == 6 and set(sensitivity["horizons"]) == set(metrics["horizons"])
+    for h, row in sensitivity["horizons"].items():
+        assert row["n"] == 6 and np.isfinite(row["L2"])
+        for part in ("camera", "history", "goal"):
+            assert row[part]["displacement"] >= 0 and np.isfinite(row[part]["L2"])
+        spread = metrics["spread"][h]
+        assert spread["pred_std"] >= 0 and spread["truth_std"] > 0
+        assert spread["n"] == metrics["horizons"][h]["n"]
+    report = (tmp_path / "metrics.md").read_text()
+    assert f"| {metrics['policy']} | 5 | 6 |" in report and "camera: moved (m)" in report
 
 
 def test_policy_output_outside_the_contract_is_refused(trained, tmp_path):

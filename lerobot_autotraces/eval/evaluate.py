@@ -5,7 +5,9 @@
     autotraces-eval --closed_loop=true --policy.path=CKPT --task=office --episodes=20 --output_dir=OUT
 
 Writes OUT/metrics.md, OUT/metrics.csv, OUT/predictions.npz and plots, then OUT/metrics.json last
-(atomically): an OUT without metrics.json is an evaluation that did not finish.
+(atomically): an OUT without metrics.json is an evaluation that did not finish. Every report shows, per T,
+the spread of the predictions beside the truth's and how far they move when the camera, the history or the
+goal is withheld (`--sensitivity_samples`), so a method that ignores an input is seen at once.
 """
 
 import json
@@ -41,11 +43,13 @@ from .metrics import (
     HorizonAccumulator,
     compare_predictions,
     percentile_ms,
+    prediction_spread,
     sample_errors,
 )
 from .plots import plot_cases, plot_l2_against_horizon
 from .predictors import Predictor, expected_state, load_policy_config, make_predictor
 from .report import write_tables
+from .sensitivity import NEUTRAL, SENSITIVITY_SEED, camera_keys, measure_sensitivity
 
 logger = logging.getLogger(__name__)
 
@@ -103,6 +107,10 @@ class EvalConfig:
     bootstrap_seed: int = 0
     # Confidence level of the intervals.
     confidence: float = 0.95
+    # Samples (of the evaluated ones, spread evenly) re-predicted with the camera, the history and the goal
+    # withheld one at a time, for the input sensitivity (0 = none; more than are evaluated = all of them).
+    # Costs about 4 x that many extra predictions.
+    sensitivity_samples: int = 32
     # Another autotraces-eval output folder, of the same samples: paired differences against that method.
     compare_to: str | None = None
     # Closed loop instead: drive seeded episodes of the social-navigation environment (no dataset).
@@ -173,6 +181,26 @@ def _check_same_samples(other: Path, frames: np.ndarray) -> None:
         )
 
 
+def _batch_inputs(batch: dict) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(truth (B, T_max, 2), real future steps (B,), observation): what a method is handed, and scored on."""
+    truth = compose_actions(batch[ACTION_KEY].float())[..., :2].numpy()
+    valid = (~batch["action_is_pad"].bool()).long().cumprod(dim=1).sum(dim=1).numpy()
+    observation = {
+        k: v for k, v in batch.items() if k.startswith("observation.") and not k.endswith("_is_pad")
+    }
+    observation["task"] = batch.get("task")
+    return truth, valid, observation
+
+
+def _spread(arrays: dict[str, np.ndarray], horizons: list[int]) -> dict[str, dict]:
+    """Per T: the spread of the predicted T-th waypoint beside the truth's, over samples with T real steps."""
+    result = {}
+    for h in horizons:
+        full = arrays["valid"] >= h
+        result[str(h)] = prediction_spread(arrays[f"pred_{h}"][full, h - 1], arrays["truth"][full, h - 1])
+    return result
+
+
 def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     """Run the evaluation and write every output; returns the metrics.json content.
 
@@ -181,6 +209,11 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     """
     if not cfg.dataset.root:
         raise EvalError("--dataset.root=TEST_DATASET is required.")
+    if cfg.sensitivity_samples < 0:
+        raise EvalError(
+            f"--sensitivity_samples={cfg.sensitivity_samples}: give 0 (no input sensitivity) or a positive "
+            "number of samples."
+        )
     meta = LeRobotDatasetMetadata(cfg.dataset.repo_id, root=cfg.dataset.root)
     if STATE_KEY not in meta.features or ACTION_KEY not in meta.features:
         raise EvalError(f"{cfg.dataset.root} is not in the AutoTraces dataset contract (state and action).")
@@ -244,17 +277,12 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     latencies: list[float] = []
     predict_seconds, trajectories = 0.0, 0
     for batch in tqdm(loader, desc=f"eval {name}"):
-        truth = compose_actions(batch[ACTION_KEY].float())[..., :2].numpy()
-        valid = (~batch["action_is_pad"].bool()).long().cumprod(dim=1).sum(dim=1).numpy()
+        truth, valid, observation = _batch_inputs(batch)
         state = batch[STATE_KEY].float()
         state = state[:, -1] if state.dim() == 3 else state
         history, goal = (part.numpy() for part in split_state(state, history_length))
         episodes = batch["episode_index"].numpy()
         clusters = np.array([cluster_of[int(e)] for e in episodes])
-        observation = {
-            k: v for k, v in batch.items() if k.startswith("observation.") and not k.endswith("_is_pad")
-        }
-        observation["task"] = batch.get("task")
         start = time.perf_counter()
         predictions = predictor.predict(observation, horizons)
         elapsed = time.perf_counter() - start
@@ -291,6 +319,7 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
         saved["cluster"].append(clusters)
 
     arrays = {k: np.concatenate(v) for k, v in saved.items()}
+    sensitivity = _sensitivity(cfg, predictor, dataset, meta, indices, columns, history_length, name)
     bootstrap = cfg.bootstrap
     metrics = {
         "policy": name,
@@ -308,6 +337,8 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
         "generates_tokens": predictor.generates_tokens,
         "device": cfg.device,
         "policy_overrides": cfg.policy_overrides,
+        "spread": _spread(arrays, horizons),
+        "sensitivity": sensitivity,
     }
     if cfg.compare_to:
         metrics["comparison"] = {
@@ -325,6 +356,46 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     _write_atomic(out / METRICS_FILE, json.dumps(metrics, indent=2))
     logger.info("Wrote %s", out / METRICS_FILE)
     return metrics
+
+
+def _sensitivity(
+    cfg: EvalConfig,
+    predictor: Predictor,
+    dataset: LeRobotDataset,
+    meta: LeRobotDatasetMetadata,
+    indices: np.ndarray,
+    columns: dict[str, np.ndarray],
+    history_length: int,
+    name: str,
+) -> dict[str, Any] | None:
+    """metrics.json's `sensitivity`: `cfg.sensitivity_samples` of the evaluated samples, spread evenly,
+    re-predicted with each input withheld (None when 0)."""
+    count = min(cfg.sensitivity_samples, len(indices))
+    if count == 0:
+        return None
+    subset = indices[np.unique(np.linspace(0, len(indices) - 1, count).round().astype(int))]
+    goal = columns[STATE_KEY][subset, 2 * history_length : 2 * history_length + 2].mean(axis=0)
+    loader = torch.utils.data.DataLoader(
+        torch.utils.data.Subset(dataset, subset.tolist()),
+        batch_size=cfg.batch_size,
+        num_workers=cfg.num_workers,
+        collate_fn=lerobot_collate_fn,
+    )
+    horizons = measure_sensitivity(
+        predictor,
+        tqdm(loader, desc=f"sensitivity {name}"),
+        cfg.all_horizons,
+        history_length,
+        camera_keys(meta.features),
+        goal,
+        _batch_inputs,
+    )
+    return {
+        "samples": int(subset.size),
+        "seed": SENSITIVITY_SEED,
+        "neutral": {**NEUTRAL, "goal_value": [float(v) for v in goal]},
+        "horizons": horizons,
+    }
 
 
 def _log_closed_loop(result: dict) -> None:
@@ -352,6 +423,20 @@ def main(cfg: EvalConfig) -> None:
             row["n"],
             row["n_recordings"],
         )
+    for h, row in metrics["spread"].items():
+        logger.info(
+            "T=%s  spread of the T-th waypoint %s m (truth %s m), ratio %s",
+            h,
+            row["pred_std"],
+            row["truth_std"],
+            row["ratio"],
+        )
+    for h, row in (metrics["sensitivity"] or {}).get("horizons", {}).items():
+        moved = ", ".join(
+            f"{part} {'n/a' if row[part] is None else format(row[part]['displacement'], '.4f')} m"
+            for part in ("camera", "history", "goal")
+        )
+        logger.info("T=%s  predictions move when withheld: %s (n=%d)", h, moved, row["n"])
     for h, row in metrics.get("comparison", {}).get("horizons", {}).items():
         for metric, diff in row.items():
             logger.info(

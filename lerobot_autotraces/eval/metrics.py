@@ -1,5 +1,5 @@
 """The paper's open-loop metrics (section 4.1): L2, L1, FDE, IEAcc, TPR, L2@S, L1@S, with cluster-bootstrap
-confidence intervals and paired comparisons.
+confidence intervals and paired comparisons, and the spread of a method's predictions beside the truth's.
 
 The samples of one recording are consecutive frames of one drive: their errors are strongly correlated,
 so treating them as independent makes intervals far too narrow. Every interval here resamples whole
@@ -42,6 +42,34 @@ def sample_errors(predicted: np.ndarray, truth: np.ndarray, horizon: int) -> dic
         "L2": distance.mean(axis=1),
         "L1": np.abs(error).sum(axis=-1).mean(axis=1),
         "FDE": distance[:, -1],
+    }
+
+
+def prediction_spread(predicted: np.ndarray, truth: np.ndarray) -> dict[str, Any]:
+    """Spread across samples of the T-th waypoint, predicted (N, 2) beside the truth's (N, 2), metres.
+
+    Standard deviations (population) of x and y, their Euclidean totals sqrt(var_x + var_y), and the
+    ratio predicted / truth: a method that writes one trajectory whatever it sees has spread 0 and
+    ratio 0, however plausible its L2. The ratio is None when the truth does not spread at all.
+    """
+    predicted, truth = np.asarray(predicted, dtype=float), np.asarray(truth, dtype=float)
+    if predicted.shape != truth.shape or predicted.ndim != 2 or predicted.shape[-1] != 2:
+        raise ValueError(f"spread needs (N, 2) points: predicted {predicted.shape}, truth {truth.shape}.")
+    n = int(predicted.shape[0])
+    if n == 0:
+        keys = ("pred_std_x", "pred_std_y", "truth_std_x", "truth_std_y", "pred_std", "truth_std", "ratio")
+        return {**dict.fromkeys(keys), "n": 0}
+    pred_std, truth_std = predicted.std(axis=0), truth.std(axis=0)
+    pred_total, truth_total = float(np.hypot(*pred_std)), float(np.hypot(*truth_std))
+    return {
+        "pred_std_x": float(pred_std[0]),
+        "pred_std_y": float(pred_std[1]),
+        "truth_std_x": float(truth_std[0]),
+        "truth_std_y": float(truth_std[1]),
+        "pred_std": pred_total,
+        "truth_std": truth_total,
+        "ratio": pred_total / truth_total if truth_total > 0 else None,
+        "n": n,
     }
 
 

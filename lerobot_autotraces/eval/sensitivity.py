@@ -1,0 +1,180 @@
+"""Input sensitivity: how far a method's predictions move when one of its inputs is withheld.
+
+A policy that writes one trajectory whatever it sees scores a plausible L2 and says nothing about the
+scene; re-predicting the same samples with the camera, the history or the goal replaced by a neutral value
+shows at once which inputs it reads. The withholding is applied to the batch the predictor receives (the
+dataset's observations, before any policy preprocessor), identically for every method:
+
+- camera: every frame of every camera key replaced by its own mean colour (per channel);
+- history: the past waypoints of `observation.state` set to zero (the robot standing still at the origin);
+- goal: the goal of `observation.state` set to one neutral value, the mean goal over the measured samples.
+
+A method that cannot read an input moves 0 m for it, which is the measurement, not an assumption.
+"""
+
+from collections.abc import Callable, Iterable
+from typing import Any
+
+import numpy as np
+import torch
+
+from ..dataset_contract import STATE_KEY
+from .metrics import sample_errors
+from .predictors import HorizonPrediction, Predictor
+
+WITHHELD_INPUTS = ("camera", "history", "goal")
+# Torch seed of every sensitivity prediction, normal and withheld alike (the same noise for a sampler).
+SENSITIVITY_SEED = 0
+NEUTRAL = {
+    "camera": "every frame replaced by its own mean colour (per channel)",
+    "history": "past waypoints of observation.state set to 0 (standing still at the origin)",
+    "goal": "goal of observation.state set to the mean goal over the measured samples",
+}
+
+
+def camera_keys(features: dict[str, dict]) -> list[str]:
+    """The dataset's camera features (`observation.*` stored as images or video)."""
+    return [
+        key
+        for key, feature in features.items()
+        if key.startswith("observation.") and feature.get("dtype") in ("image", "video")
+    ]
+
+
+def withhold(
+    observation: dict[str, Any],
+    part: str,
+    history_length: int,
+    cameras: Iterable[str],
+    neutral_goal: np.ndarray | torch.Tensor,
+) -> dict[str, Any]:
+    """A copy of `observation` with input `part` (camera, history or goal) replaced by its neutral value.
+
+    Images are (..., C, H, W) and `observation.state` (..., 2L+2), past waypoints first then the goal
+    (dataset contract); every stacked frame of a window is withheld alike. The input is left untouched.
+    """
+    if part not in WITHHELD_INPUTS:
+        raise ValueError(f"unknown input {part!r}; choose one of {WITHHELD_INPUTS}.")
+    out = dict(observation)
+    if part == "camera":
+        for key in cameras:
+            if key in out:
+                image = out[key]
+                mean = image.float().mean(dim=(-2, -1), keepdim=True).to(image.dtype)
+                out[key] = mean.expand_as(image).contiguous()
+        return out
+    state = out[STATE_KEY].clone()
+    if part == "history":
+        state[..., : 2 * history_length] = 0.0
+    else:
+        goal = torch.as_tensor(np.asarray(neutral_goal), dtype=state.dtype, device=state.device)
+        state[..., 2 * history_length : 2 * history_length + 2] = goal
+    out[STATE_KEY] = state
+    return out
+
+
+def applicable_inputs(observation: dict[str, Any], history_length: int, cameras: Iterable[str]) -> list[str]:
+    """The inputs a batch has to withhold: no camera key, or L = 0, leaves that input out (n/a)."""
+    parts = []
+    if any(key in observation for key in cameras):
+        parts.append("camera")
+    if history_length > 0:
+        parts.append("history")
+    parts.append("goal")
+    return parts
+
+
+def _seeded_predict(
+    predictor: Predictor, observation: dict, horizons: list[int], seed: int
+) -> dict[int, HorizonPrediction]:
+    """One prediction under a fixed seed, so a sampling method (Diffusion) draws the same noise each time
+    and only the withheld input differs; the caller's random state is restored afterwards."""
+    with torch.random.fork_rng():
+        torch.manual_seed(seed)
+        return predictor.predict(observation, horizons)
+
+
+class SensitivityAccumulator:
+    """Per horizon: the normal prediction's L2 and, per withheld input, the displacement and L2."""
+
+    def __init__(self, horizons: list[int]):
+        self.horizons = list(horizons)
+        self.samples = 0
+        self.applicable: set[str] = set()
+        self.l2: dict[int, list[np.ndarray]] = {h: [] for h in self.horizons}
+        self.moved: dict[tuple[str, int], list[np.ndarray]] = {}
+        self.withheld_l2: dict[tuple[str, int], list[np.ndarray]] = {}
+
+    def add(
+        self,
+        normal: dict[int, HorizonPrediction],
+        withheld: dict[str, dict[int, HorizonPrediction]],
+        truth: np.ndarray,
+        valid: np.ndarray,
+    ) -> None:
+        """normal / withheld[part]: predictions per horizon of one batch; truth (B, T_max, 2); valid (B,)."""
+        self.samples += truth.shape[0]
+        for h in self.horizons:
+            full = valid >= h
+            self.l2[h].append(sample_errors(normal[h].waypoints, truth, h)["L2"][full])
+            for part, predictions in withheld.items():
+                self.applicable.add(part)
+                moved = np.linalg.norm(predictions[h].waypoints - normal[h].waypoints, axis=-1).mean(axis=1)
+                self.moved.setdefault((part, h), []).append(moved)
+                errors = sample_errors(predictions[h].waypoints, truth, h)["L2"][full]
+                self.withheld_l2.setdefault((part, h), []).append(errors)
+
+    def summary(self) -> dict[str, dict[str, Any]]:
+        """{"5": {"n", "n_L2", "L2", "camera": {"displacement", "L2"} or None, "history", "goal"}, ...}."""
+
+        def mean(chunks: list[np.ndarray]) -> float | None:
+            values = np.concatenate(chunks) if chunks else np.zeros(0)
+            return float(values.mean()) if values.size else None
+
+        result = {}
+        for h in self.horizons:
+            row: dict[str, Any] = {
+                "n": self.samples,
+                "n_L2": int(sum(c.size for c in self.l2[h])),
+                "L2": mean(self.l2[h]),
+            }
+            for part in WITHHELD_INPUTS:
+                row[part] = (
+                    {
+                        "displacement": mean(self.moved[(part, h)]),
+                        "L2": mean(self.withheld_l2[(part, h)]),
+                    }
+                    if part in self.applicable
+                    else None
+                )
+            result[str(h)] = row
+        return result
+
+
+def measure_sensitivity(
+    predictor: Predictor,
+    batches: Iterable[dict],
+    horizons: list[int],
+    history_length: int,
+    cameras: list[str],
+    neutral_goal: np.ndarray,
+    inputs_of: Callable[[dict], tuple[np.ndarray, np.ndarray, dict]],
+    seed: int = SENSITIVITY_SEED,
+) -> dict[str, dict[str, Any]]:
+    """Re-predict `batches` normally and with each input withheld; `inputs_of(batch)` gives (truth
+    (B, T_max, 2), valid (B,), observation) as the evaluation hands them to the predictor."""
+    accumulator = SensitivityAccumulator(horizons)
+    for batch in batches:
+        truth, valid, observation = inputs_of(batch)
+        normal = _seeded_predict(predictor, observation, horizons, seed)
+        withheld = {
+            part: _seeded_predict(
+                predictor,
+                withhold(observation, part, history_length, cameras, neutral_goal),
+                horizons,
+                seed,
+            )
+            for part in applicable_inputs(observation, history_length, cameras)
+        }
+        accumulator.add(normal, withheld, truth, valid)
+    return accumulator.summary()
