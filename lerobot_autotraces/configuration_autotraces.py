@@ -74,6 +74,9 @@ class AutoTracesConfig(PreTrainedConfig):
     )
     # Freeze the vision tower and projector; None = freeze only when they are pretrained.
     freeze_vision: bool | None = None
+    # Frames whose frozen vision features are kept in memory and reused across steps, epochs and
+    # re-predictions (least recently used beyond; ~21 KB a frame on `smollm2`; 0 = recompute every time).
+    frame_feature_cache_size: int = 20_000
     # Train the language-model output head (the paper's "text head").
     train_text_head: bool = True
     # Recompute activations in backward to save memory.
@@ -107,6 +110,17 @@ class AutoTracesConfig(PreTrainedConfig):
     point_encoder_hidden: int = 1024
     # Hidden width of the PointHead MLP.
     point_head_hidden: int = 1024
+
+    # Std (metres) of Gaussian noise added to the answer waypoints fed back as `<point>` inputs in stage-2
+    # training (the targets stay exact), so the model cannot just continue the previous fed point and
+    # must read the history, goal and camera (exposure bias of teacher forcing). 0 = plain teacher forcing.
+    fed_point_noise_m: float = 0.0
+    # Probability, per stage-2 training sample, of feeding the past waypoints as zeros (standing still), so
+    # the answer cannot rest on extrapolating the history alone (ChauffeurNet's past-motion dropout).
+    history_dropout: float = 0.0
+    # Every this many stage-2 training steps, also decode the batch's questions greedily and log the
+    # free-running waypoint error `point_l2_free` beside the teacher-forced `point_l2_teacher` (0 = never).
+    free_running_log_every: int = 10
 
     # Weight of the cross-entropy on answer tokens (structure, length, end of sequence).
     text_loss_weight: float = 1.0
@@ -180,6 +194,18 @@ class AutoTracesConfig(PreTrainedConfig):
         if self.inference_int8 and (self.inference_dtype != "float32" or self.dtype != "float32"):
             raise ValueError(
                 "inference_int8 quantises a float32 model: leave dtype and inference_dtype float32."
+            )
+        if not 0.0 <= self.fed_point_noise_m <= 10.0:
+            raise ValueError(f"fed_point_noise_m must be in [0, 10] metres, got {self.fed_point_noise_m}.")
+        if not 0 <= self.frame_feature_cache_size <= 1_000_000:
+            raise ValueError(
+                f"frame_feature_cache_size must be in [0, 1e6] frames, got {self.frame_feature_cache_size}."
+            )
+        if not 0.0 <= self.history_dropout <= 1.0:
+            raise ValueError(f"history_dropout must be in [0, 1], got {self.history_dropout}.")
+        if not 0 <= self.free_running_log_every <= 1_000_000:
+            raise ValueError(
+                f"free_running_log_every must be in [0, 1e6], got {self.free_running_log_every}."
             )
         if self.video_frames < 1 or self.video_frame_stride < 1:
             raise ValueError("video_frames and video_frame_stride must be >= 1.")

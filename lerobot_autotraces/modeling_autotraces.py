@@ -30,6 +30,7 @@ from .checkpoint_files import (
 from .configuration_autotraces import AutoTracesConfig, apply_dataset_metadata
 from .dataset_contract import STATE_KEY
 from .frame_buffer import FrameBuffer
+from .frame_features import FrameFeatureCache
 from .generation import GeneratedSequences, TrajectoryPrediction, generate
 from .geometry import waypoints_to_actions
 from .inference_speedups import convert_for_inference, lossy_options
@@ -136,6 +137,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
         self.point_query = nn.Parameter(torch.zeros(hidden))
         self._freeze_what_this_stage_never_uses()
         self._frames = FrameBuffer(config.video_frames, config.video_frame_stride)
+        capacity = config.frame_feature_cache_size
+        self._frame_cache = FrameFeatureCache(capacity) if capacity > 0 else None
         if config.gradient_checkpointing:
             backbone.model.gradient_checkpointing_enable(
                 gradient_checkpointing_kwargs={"use_reentrant": False}
@@ -143,6 +146,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
             backbone.model.enable_input_require_grads()
         self._adapters_folded = False
         self._speedups_applied = False
+        self._training_steps = 0
         if config.init_checkpoint and start_from_init_checkpoint:
             self._start_from(config.init_checkpoint)
         self.reset()
@@ -332,13 +336,19 @@ class AutoTracesPolicy(PreTrainedPolicy):
             features = self.backbone.clip_embeds(inputs["frame_features"]).to(embeds.dtype)
         else:
             pixels = inputs["pixel_values_videos"].to(self.device, embeds.dtype)
-            features = self.backbone.video_embeds(pixels).to(embeds.dtype)
+            features = self._video_features(pixels).to(embeds.dtype)
         if features.shape[1] != int(video_mask[0].sum()):
             raise ValueError(
                 f"The prompt holds {int(video_mask[0].sum())} video placeholders but the vision tower gave "
                 f"{features.shape[1]} features: the preprocessor and the backbone disagree."
             )
         return embeds.masked_scatter(video_mask[..., None], features.reshape(-1, features.shape[-1]))
+
+    def _video_features(self, pixels: Tensor) -> Tensor:
+        """A frozen vision path embeds each distinct frame once (cached); a trained one every time."""
+        if self._frame_cache is None or any(p.requires_grad for p in self.backbone.vision_parameters):
+            return self.backbone.video_embeds(pixels)
+        return self.backbone.clip_embeds(self._frame_cache.frame_features(pixels, self.backbone.frame_embeds))
 
     @property
     def device(self) -> torch.device:
@@ -356,6 +366,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def forward(self, batch: dict, reduction: str = "mean") -> tuple[Tensor, dict]:
         """Stage 2: CE on answer tokens + L1 on waypoints (eq. 4); stage 1: CE on the rationale."""
         inputs = self._rationale_inputs(batch) if self.config.stage == 1 else self._model_inputs(batch)
+        if self.training and self.config.stage == 2:
+            inputs = self._perturbed_fed_points(inputs)
         hidden = self.hidden_states(inputs)
         labels = inputs["labels"]
         shifted = labels[:, 1:]
@@ -382,11 +394,17 @@ class AutoTracesPolicy(PreTrainedPolicy):
             point_l1 = (predicted - targets).abs().sum(-1)
             per_sample_l1 = per_sample_l1.index_add(0, rows, point_l1) / target_mask.sum(1).clamp(min=1)
             point_loss = point_l1.mean()
+            teacher_l2 = float((predicted - targets).detach().norm(dim=-1).mean())
         else:
             point_loss = zero
+            teacher_l2 = None
         cfg = self.config
         loss = cfg.text_loss_weight * text_loss + cfg.point_loss_weight * point_loss
         info = {"text_loss": float(text_loss.detach()), "point_loss": float(point_loss.detach())}
+        if teacher_l2 is not None:
+            info["point_l2_teacher"] = teacher_l2
+        if teacher_l2 is not None and self._logs_free_running_now():
+            info["point_l2_free"] = self._free_running_l2(batch, inputs)
         if not bool(torch.isfinite(loss.detach())):
             frames = batch.get(INDEX_KEY)
             raise FloatingPointError(
@@ -398,6 +416,57 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if reduction == "none":
             return cfg.text_loss_weight * per_sample_ce + cfg.point_loss_weight * per_sample_l1, info
         return loss, info
+
+    def _logs_free_running_now(self) -> bool:
+        """Every `free_running_log_every` stage-2 training steps (the first included)."""
+        every = self.config.free_running_log_every
+        if not (self.training and self.config.stage == 2 and every > 0):
+            return False
+        self._training_steps += 1
+        return (self._training_steps - 1) % every == 0
+
+    @torch.no_grad()
+    def _free_running_l2(self, batch: dict, inputs: dict[str, Tensor]) -> float:
+        """Mean waypoint error of greedy decoding on the batch's questions against its answers' targets.
+
+        Teacher-forced error says how well the model continues exact points; this is what inference
+        gets, so settings are chosen on it. Dropout is off for the decode and the adapters stay unfolded.
+        """
+        nn.Module.train(self, False)
+        try:
+            prediction = self.predict_trajectory(batch)
+        finally:
+            nn.Module.train(self, True)
+        target_mask = inputs["target_mask"]
+        errors = []
+        for row in range(target_mask.shape[0]):
+            targets = inputs["point_targets"][row][target_mask[row]].float().cpu()
+            count = min(len(targets), int(prediction.horizons[row]))
+            if count:
+                errors.append((prediction.waypoints[row, :count] - targets[:count]).norm(dim=-1).mean())
+        return float(torch.stack(errors).mean()) if errors else float("nan")
+
+    def _perturbed_fed_points(self, inputs: dict[str, Tensor]) -> dict[str, Tensor]:
+        """Training-time noise on the fed answer points and dropout of the history (targets stay exact).
+
+        Under plain teacher forcing each answer point is predicted from the exact previous one, so the model
+        learns to continue it and ignores the context; at inference nothing exact is fed and the first
+        point falls back to the mean path (exposure bias).
+        """
+        cfg = self.config
+        if cfg.fed_point_noise_m <= 0 and cfg.history_dropout <= 0:
+            return inputs
+        fed = inputs["point_input_mask"]
+        values = inputs["point_values"].clone()
+        answer = fed & inputs["point_times_known"][..., 1]
+        if cfg.fed_point_noise_m > 0:
+            noise = torch.randn_like(values) * cfg.fed_point_noise_m
+            values = torch.where(answer[..., None], values + noise, values)
+        if cfg.history_dropout > 0:
+            history = fed & inputs["point_times_known"][..., 0] & ~inputs["point_times_known"][..., 1]
+            dropped = torch.rand(values.shape[0], 1, device=values.device) < cfg.history_dropout
+            values = torch.where((history & dropped)[..., None], torch.zeros_like(values), values)
+        return {**inputs, "point_values": values}
 
     def wrap_with_peft(self, peft_config=None, peft_cli_overrides: dict | None = None):
         """AutoTraces applies LoRA itself (language model, new token rows, heads): say where to set it."""
@@ -515,6 +584,9 @@ class AutoTracesPolicy(PreTrainedPolicy):
         if not self.backbone.weights_reproducible:
             return {k: v.contiguous() for k, v in state.items()}
         trainable = {name for name, p in self.named_parameters() if p.requires_grad}
+        if self.backbone.vision_in_checkpoint:
+            vision = {id(p) for module in self.backbone.vision_modules for p in module.parameters()}
+            trainable |= {name for name, p in self.named_parameters() if id(p) in vision}
         # The policy's own modules are saved frozen or not: a later stage trains what this one left.
         own = ("point_encoder.", "point_head.", "point_query", "point_coordinates.")
         return {k: v.contiguous() for k, v in state.items() if k in trainable or k.startswith(own)}
@@ -565,6 +637,8 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def _load_as_safetensor(cls, model: "AutoTracesPolicy", model_file: str, map_location: str, strict: bool):
         weights = load_weights(model_file)
         model._fold_adapters(False)  # new adapter weights must not land on weights holding the old ones
+        if model._frame_cache is not None:
+            model._frame_cache.clear()  # the checkpoint may carry another vision tower
         missing, unexpected = model.load_state_dict(weights, strict=False)
         if unexpected:
             raise ValueError(

@@ -13,7 +13,7 @@ from transformers import (
     Qwen2VLConfig,
 )
 
-from lerobot_autotraces.backbones import Backbone, load_backbone, load_processor
+from lerobot_autotraces.backbones import Backbone, load_backbone, load_processor, world_vision
 from lerobot_autotraces.backbones import smollm2 as smollm2_module
 from lerobot_autotraces.backbones import tiny as tiny_module
 from lerobot_autotraces.backbones.llava import MEDIA_TOKENS
@@ -161,14 +161,14 @@ def test_cache_is_written_atomically_and_then_used(tmp_path, monkeypatch):
         patch.setattr(processor, "save_pretrained", killed)  # dies after the weights are written
         patch.setattr(smollm2_module, "_convert", lambda gguf: (model, processor))
         with pytest.raises(KeyboardInterrupt):
-            load_backbone("smollm2")
+            load_backbone("smollm2-scratch")
     assert list(tmp_path.iterdir()) == []
 
     monkeypatch.setattr(smollm2_module, "_convert", lambda gguf: (model, processor))
     target = smollm2_module.ensure_cache()
     assert list(tmp_path.iterdir()) == [target]
     monkeypatch.setattr(smollm2_module, "_convert", None)  # from now on only the cache can serve
-    backbone = load_backbone("smollm2")
+    backbone = load_backbone("smollm2-scratch")
     assert backbone.weights_reproducible and not backbone.pretrained_vision
     assert_same_weights(backbone.model, model)
     assert load_processor("smollm2").tokenizer.get_vocab() == processor.tokenizer.get_vocab()
@@ -182,10 +182,10 @@ def smollm2(tmp_path_factory):
         patch.setenv("AUTOTRACES_CACHE", str(cache))
         fresh = load_processor("smollm2")  # no cache yet: built from the GGUF file
         start = time.perf_counter()
-        backbone = load_backbone("smollm2")
+        backbone = load_backbone("smollm2-scratch")
         first = time.perf_counter() - start
         start = time.perf_counter()
-        again = load_backbone("smollm2")
+        again = load_backbone("smollm2-scratch")
         second = time.perf_counter() - start
         yield dict(fresh=fresh, backbone=backbone, again=again, first=first, second=second, cache=cache)
 
@@ -220,3 +220,28 @@ def test_smollm2_language_model_predicts_like_the_gguf_model(smollm2):
         expected = plain(ids).logits[0, -1]
     assert tokenizer.decode(logits.argmax()) == " Paris"
     assert (logits[: len(expected)] - expected).abs().max() < 1e-4
+
+
+@pytest.mark.slow
+def test_smollm2_sees_through_its_world_pretrained_tower(smollm2, monkeypatch, sample_dataset_root):
+    """The default backbone loads the cached world-pretrained tower, the policy freezes it and every
+    checkpoint carries it (another machine's cache need not hold the same floats)."""
+    small = world_vision.VisionPretrainingConfig(scenes_per_family=1, poses_per_scene=4, epochs=1)
+    monkeypatch.setattr(smollm2_module, "VisionPretrainingConfig", lambda: small)
+    backbone = load_backbone("smollm2")
+    assert backbone.pretrained_vision and backbone.vision_in_checkpoint
+    assert (smollm2_module.world_vision_dir(small) / smollm2_module.VISION_WEIGHTS).is_file()
+    scratch = smollm2["backbone"].model.model.vision_tower.state_dict()
+    pretrained = backbone.model.model.vision_tower.state_dict()
+    assert any(not torch.equal(scratch[k], pretrained[k]) for k in scratch)
+
+    from .policy_helpers import build
+
+    policy, *_ = build(sample_dataset_root, backbone="smollm2", lora_r=2, lora_alpha=2)
+    vision = {id(p) for module in policy.backbone.vision_modules for p in module.parameters()}
+    assert all(not p.requires_grad for p in policy.parameters() if id(p) in vision)
+    saved = policy._weights_to_save()
+    tower = [k for k in saved if ".vision_tower." in k]
+    assert tower and any(".multi_modal_projector." in k for k in saved)
+    name = next(k for k in tower if k.endswith("weight"))
+    assert torch.equal(saved[name], dict(policy.named_parameters())[name])

@@ -1,4 +1,5 @@
-"""Load the VLM backbone by name: "tiny" (unit tests), "smollm2" (offline default), hub id or directory."""
+"""Load the VLM backbone by name: "tiny" (unit tests), "smollm2" (offline default; "smollm2-scratch" with a
+random vision tower), hub id or directory."""
 
 from __future__ import annotations
 
@@ -7,10 +8,13 @@ from transformers import ProcessorMixin
 
 from .core import SUPPORTED_FAMILIES, Backbone
 from .hub import check_family, hub_model, hub_processor
-from .smollm2 import ensure_cache, smollm2_processor
+from .smollm2 import ensure_cache, ensure_world_vision, smollm2_processor
 from .tiny import tiny_model, tiny_processor
 
-__all__ = ["SUPPORTED_FAMILIES", "Backbone", "load_backbone", "load_processor"]
+__all__ = ["SMOLLM2_BACKBONES", "SUPPORTED_FAMILIES", "Backbone", "load_backbone", "load_processor"]
+
+# The embedded default with its world-pretrained, frozen vision tower, and with the random one.
+SMOLLM2_BACKBONES = ("smollm2", "smollm2-scratch")
 
 
 def load_processor(
@@ -19,7 +23,7 @@ def load_processor(
     """Tokenizer and video processor, no weights: the same token ids as `load_backbone(name).processor`."""
     if name == "tiny":
         return tiny_processor()
-    if name == "smollm2":
+    if name in SMOLLM2_BACKBONES:
         return smollm2_processor()
     check_family(name, revision=revision, local_files_only=local_files_only, trust_remote_code=False)
     return hub_processor(name, revision=revision, local_files_only=local_files_only)
@@ -45,8 +49,8 @@ def load_backbone(
             model.set_attn_implementation(attn_implementation)
         return Backbone(model, processor, pretrained_vision=False, weights_reproducible=False)
 
-    if name == "smollm2":
-        path, pretrained_vision = str(ensure_cache()), False
+    if name in SMOLLM2_BACKBONES:
+        path, pretrained_vision = str(ensure_cache()), name == "smollm2"
         revision, local_files_only, trust_remote_code = None, True, False
     else:
         check_family(
@@ -65,4 +69,9 @@ def load_backbone(
     processor = hub_processor(
         path, revision=revision, local_files_only=local_files_only, trust_remote_code=trust_remote_code
     )
-    return Backbone(model, processor, pretrained_vision=pretrained_vision, weights_reproducible=True)
+    backbone = Backbone(model, processor, pretrained_vision=pretrained_vision, weights_reproducible=True)
+    if name == "smollm2":
+        ensure_world_vision(backbone)
+        # Pretrained here, not downloaded: checkpoints carry the tower (another cache may differ).
+        backbone.vision_in_checkpoint = True
+    return backbone

@@ -24,6 +24,8 @@ class Backbone:
     processor: ProcessorMixin
     pretrained_vision: bool  # vision tower + projector carry pretrained weights: the policy freezes them
     weights_reproducible: bool  # False: the name cannot rebuild the weights, checkpoints must store them all
+    # The vision tower and projector were trained on this machine: checkpoints store them.
+    vision_in_checkpoint: bool = False
     # The language model as the KV-cached steps call it (`compile_cached_step` swaps in a compiled one).
     cached_step_model: nn.Module | None = field(default=None, repr=False)
 
