@@ -50,11 +50,11 @@ class VisionPretrainingConfig:
     """What the pretraining corpus holds and how long the tower trains on it."""
 
     # Scenes drawn per family.
-    scenes_per_family: int = 20
+    scenes_per_family: int = 30
     # Camera poses rendered per scene (along its route, with offsets and turns).
     poses_per_scene: int = 40
     # Passes over the rendered frames.
-    epochs: int = 6
+    epochs: int = 8
     # Frames per optimiser step.
     batch_size: int = 64
     # AdamW learning rate (cosine decay to 0).
