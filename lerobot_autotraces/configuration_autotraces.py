@@ -16,6 +16,49 @@ logger = logging.getLogger(__name__)
 
 DEFAULT_TASK = "Navigate to the goal while respecting the people around you."
 
+# The documented range of every setting that sizes memory or time (checked at construction, so also for
+# a checkpoint's config.json before any weight is allocated).
+SETTING_RANGES: dict[str, tuple[float, float]] = {
+    "history_length": (1, 64),
+    "max_horizon": (1, 100),
+    "inference_horizon": (1, 100),
+    "n_action_steps": (1, 100),
+    "video_frames": (1, 64),
+    "video_frame_stride": (1, 100),
+    "text_decimals": (0, 6),
+    "lora_r": (1, 1024),
+    "lora_alpha": (1, 4096),
+    "lora_dropout": (0.0, 1.0),
+    "point_num_frequencies": (1, 256),
+    "point_max_wavelength": (1e-3, 1e6),
+    "point_min_wavelength": (1e-4, 1e6),
+    "point_encoder_hidden": (1, 16384),
+    "point_head_hidden": (1, 16384),
+    "max_new_tokens": (1, 8192),
+    "max_rationale_tokens": (1, 8192),
+    "frame_feature_cache_size": (0, 1_000_000),
+    "fed_point_noise_m": (0.0, 10.0),
+    "history_dropout": (0.0, 1.0),
+    "free_running_log_every": (0, 1_000_000),
+    "text_loss_weight": (0.0, 1e3),
+    "point_loss_weight": (0.0, 1e3),
+    "optimizer_text_head_lr_scale": (0.0, 1e4),
+    "optimizer_point_modules_lr_scale": (0.0, 1e4),
+    "scheduler_warmup_ratio": (0.0, 1.0),
+}
+# Settings whose None means "derived" (e.g. max_new_tokens from max_horizon).
+OPTIONAL_SETTINGS = {"max_new_tokens"}
+
+
+def check_setting_ranges(values: dict[str, Any], where: str = "") -> None:
+    """Refuse, naming it and its range, the first of `values`' SETTING_RANGES settings out of range."""
+    for name, (low, high) in SETTING_RANGES.items():
+        if name not in values or (values[name] is None and name in OPTIONAL_SETTINGS):
+            continue
+        value = values[name]
+        if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
+            raise ValueError(f"{where}{name} must be a number in [{low:g}, {high:g}], got {value!r}.")
+
 
 @PreTrainedConfig.register_subclass("autotraces")
 @dataclass
@@ -167,6 +210,7 @@ class AutoTracesConfig(PreTrainedConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        check_setting_ranges({name: getattr(self, name) for name in SETTING_RANGES})
         if self.stage not in (1, 2):
             raise ValueError(f"stage must be 1 (rationale) or 2 (trajectory), got {self.stage}.")
         trajectory_mode(self.trajectory_mode)  # refuses a name no mode has
@@ -195,20 +239,6 @@ class AutoTracesConfig(PreTrainedConfig):
             raise ValueError(
                 "inference_int8 quantises a float32 model: leave dtype and inference_dtype float32."
             )
-        if not 0.0 <= self.fed_point_noise_m <= 10.0:
-            raise ValueError(f"fed_point_noise_m must be in [0, 10] metres, got {self.fed_point_noise_m}.")
-        if not 0 <= self.frame_feature_cache_size <= 1_000_000:
-            raise ValueError(
-                f"frame_feature_cache_size must be in [0, 1e6] frames, got {self.frame_feature_cache_size}."
-            )
-        if not 0.0 <= self.history_dropout <= 1.0:
-            raise ValueError(f"history_dropout must be in [0, 1], got {self.history_dropout}.")
-        if not 0 <= self.free_running_log_every <= 1_000_000:
-            raise ValueError(
-                f"free_running_log_every must be in [0, 1e6], got {self.free_running_log_every}."
-            )
-        if self.video_frames < 1 or self.video_frame_stride < 1:
-            raise ValueError("video_frames and video_frame_stride must be >= 1.")
 
     def _save_pretrained(self, save_directory) -> None:
         """config.json never carries `trust_remote_code`: a checkpoint cannot grant it to whoever loads it."""

@@ -27,7 +27,7 @@ from .checkpoint_files import (
     read_checkpoint_config,
     refuse_checkpoint_remote_code,
 )
-from .configuration_autotraces import AutoTracesConfig, apply_dataset_metadata
+from .configuration_autotraces import AutoTracesConfig, apply_dataset_metadata, check_setting_ranges
 from .dataset_contract import STATE_KEY
 from .frame_buffer import FrameBuffer
 from .frame_features import FrameFeatureCache
@@ -630,6 +630,10 @@ class AutoTracesPolicy(PreTrainedPolicy):
             revision=kwargs.get("revision"),
             local_files_only=kwargs.get("local_files_only", False),
         )
+        file, saved = read_checkpoint_config(
+            pretrained_name_or_path, kwargs.get("revision"), kwargs.get("local_files_only", False)
+        )
+        check_setting_ranges(saved, where=f"{file}: ")  # before anything is sized by it
         # The checkpoint's own weights replace whatever its init_checkpoint would have loaded.
         return super().from_pretrained(pretrained_name_or_path, start_from_init_checkpoint=False, **kwargs)
 

@@ -207,3 +207,23 @@ def test_lerobot_train_stops_on_a_nan_state(sample_dataset_root, tmp_path):
     assert result.returncode != 0
     assert "'observation.state' of dataset frame" in result.stderr
     assert not list((tmp_path / "run").rglob("model.safetensors"))
+
+
+@pytest.mark.parametrize(
+    ("field", "value"),
+    [
+        ("video_frames", 1_000_000),
+        ("lora_r", 10_000_000),
+        ("point_head_hidden", 10_000_000),
+        ("max_horizon", 0),
+    ],
+)
+def test_a_checkpoint_sizing_memory_beyond_its_range_is_refused_before_allocating(
+    tiny_setup, tmp_path, field, value
+):
+    checkpoint = _checkpoint(tiny_setup, tmp_path, **{field: value})
+    with pytest.raises(ValueError, match=rf"{field} must be a number in \[.*\], got {value}"):
+        AutoTracesPolicy.from_pretrained(checkpoint)
+    with pytest.raises(Exception) as refused:
+        PreTrainedConfig.from_pretrained(checkpoint)  # what --policy.path parses: draccus wraps the error
+    assert field in str(refused.value) + str(refused.value.__cause__)
