@@ -3,7 +3,8 @@
 A dataclass config parsed by draccus as LeRobot's scripts parse theirs (`--key=value`, nested
 `--a.b=value`, `--config_path=FILE`), LeRobot's `init_logging`, and one error format: bad input ends the
 command with `autotraces-X: <what is wrong and how to fix it>` on stderr and exit status 2, never a
-traceback. Anything else is a bug and keeps its traceback. The video encoder's banners stay off the console.
+traceback (an option value of the wrong type, `--episodes=1.5`, is bad input of every command). Anything
+else is a bug and keeps its traceback. The video encoder's banners stay off the console.
 """
 
 import functools
@@ -14,6 +15,7 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 import draccus
+from draccus.utils import DecodingError
 from lerobot.utils.utils import init_logging
 
 BAD_INPUT_EXIT_STATUS = 2
@@ -44,6 +46,9 @@ def command(name: str, bad_input: tuple[type[BaseException], ...] = ()) -> Calla
             try:
                 cfg = draccus.parse(config_class, args=args)
                 return body(cfg)
+            except DecodingError as err:  # an option value of the wrong type (`--episodes=1.5`)
+                key = ".".join(err.key_path)
+                refuse(name, f"--{key}: {err.message}" if key else err.message)
             except bad_input as err:
                 refuse(name, err)
 

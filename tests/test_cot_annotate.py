@@ -14,12 +14,14 @@ import pyarrow.parquet as pq
 import pytest
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, run
+from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, main, run
 from lerobot_autotraces.cot.backends import GeometricConfig, OpenAIConfig
 from lerobot_autotraces.cot.cache import ResultCache
 from lerobot_autotraces.cot.writer import rationale_row
+from lerobot_autotraces.jsonl_log import JsonlLogError
 from lerobot_autotraces.rationale import load_rationale_table, rationale_of
 from tests.chat_server import MALFORMED, ChatServer
+from tests.refusals import refusal
 
 BIN = Path(sys.executable).parent
 KEY_ENV, KEY = "AUTOTRACES_TEST_KEY", "sk-test-do-not-leak-5f3a9c"
@@ -294,3 +296,66 @@ def test_cache_skips_a_line_cut_short_and_appends_after_it(tmp_path):
     reopened = ResultCache(path)
     assert reopened.get(2, "a")["rationale"] == "r2"
     reopened.close()
+
+
+# Resuming from the cache trusts none of it: a torn last line is redone, anything else wrong is refused.
+
+
+def _cache_lines(root: Path, edit) -> tuple[Path, list[str]]:
+    """Annotate episode 0, then set the cache to `edit(lines)`; the cache and its original lines."""
+    assert run(config(root, episodes=[0]))["done"] == 24
+    cache = root / "meta" / "cot_annotations" / "cache.jsonl"
+    lines = cache.read_text().splitlines(keepends=True)
+    cache.write_text("".join(edit(lines)))
+    return cache, lines
+
+
+def _annotate_args(root: Path) -> list[str]:
+    return [f"--dataset.root={root}", "--dataset.episodes=[0]", "--progress=false"]
+
+
+@pytest.mark.parametrize("tear", ["mid-json", "no-newline"])
+def test_a_torn_last_cache_line_is_dropped_with_a_warning_and_asked_again(dataset, caplog, tear):
+    cut = (lambda line: line[:50]) if tear == "mid-json" else (lambda line: line.rstrip("\n"))
+    cache, lines = _cache_lines(dataset, lambda lines: [*lines[:-1], cut(lines[-1])])
+    with caplog.at_level(logging.WARNING):
+        report = run(config(dataset, episodes=[0]))
+    assert "cache.jsonl: line 24 is cut short" in caplog.text and "will be redone" in caplog.text
+    assert report["done"] == 24 and report["from_cache"] == 23 and not report["failed"]
+    text = cache.read_text()
+    assert text.endswith("\n") and sorted(r["index"] for r in map(json.loads, text.splitlines())) == list(
+        range(24)
+    )  # each sample once, the redone one appended on a clean line
+    assert set(cot_rows(dataset)) == set(range(24))
+
+
+def test_a_broken_cache_line_before_the_last_is_refused_naming_the_file_and_line(dataset, capsys):
+    cache, _ = _cache_lines(dataset, lambda lines: [lines[0], lines[1][:30] + "\n", *lines[2:]])
+    before = cache.read_text()
+    line = refusal(capsys, main, _annotate_args(dataset))
+    assert line.startswith(f"autotraces-annotate: {cache} line 2 is not valid JSON: the file is corrupt")
+    assert cache.read_text() == before
+    cache.write_text(before.replace('"status": "done"', '"status": "maybe"', 1))
+    with pytest.raises(JsonlLogError, match="line 1 is no sample record: 'status' is 'maybe'"):
+        ResultCache(cache)
+
+
+def test_a_sample_done_twice_in_the_cache_is_refused_naming_it(dataset, capsys):
+    cache, lines = _cache_lines(dataset, lambda lines: [*lines, lines[3]])
+    record = json.loads(lines[3])
+    line = refusal(capsys, main, _annotate_args(dataset))
+    assert line == (
+        f"autotraces-annotate: {cache} holds frame {record['index']} done for prompt "
+        f"{record['prompt_hash']} twice (lines 4 and 25); delete that line to keep the rest of the cache, "
+        "or the file to annotate again."
+    )
+
+
+def test_cache_records_of_other_settings_are_kept_but_never_reused(dataset):
+    # The prompt hash holds every setting that shapes an answer (backend, its thresholds, the prompt):
+    # records of other settings are not refused, they simply match no sample of this run.
+    cache, lines = _cache_lines(dataset, lambda lines: lines)
+    other = run(config(dataset, episodes=[0], geometric=GeometricConfig(slow_mps=5.0)))
+    assert other["done"] == 24 and other["from_cache"] == 0
+    assert len(cache.read_text().splitlines()) == 48 and cache.read_text().startswith("".join(lines))
+    assert run(config(dataset, episodes=[0]))["from_cache"] == 24  # the first settings' records still serve

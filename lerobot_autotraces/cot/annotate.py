@@ -12,7 +12,8 @@ timeouts (of the whole request), dropped connections and replies that are not a 
 with exponential back-off, then records the sample as failed with the reason; a reply that is not
 a valid answer is re-prompted once, then the sample is recorded as failed with the reason.
 Finished samples go to an append-only cache (default <root>/meta/cot_annotations/cache.jsonl), so
-a rerun after a crash or a kill redoes only what was in flight and what failed. At the end the
+a rerun after a crash or a kill redoes only what was in flight and what failed (a cache with a broken
+line before its last, or a sample done twice, is refused in one line, exit status 2). At the end the
 rationales are written into the dataset (style `cot` rows of `language_events`) and a report (done,
 failed with reasons, tokens, seconds) goes to report.json next to the cache. The exit status is 1
 when a sample failed.
@@ -35,6 +36,7 @@ from tqdm import tqdm
 from ..camera import CameraConfig, resolve_camera
 from ..cli import command, refuse
 from ..dataset_contract import read_navigation_metadata
+from ..jsonl_log import JsonlLogError
 from ..rationale import COT_STYLE
 from .backends import (
     Backend,
@@ -197,6 +199,8 @@ def run(cfg: AnnotateConfig) -> dict[str, Any]:
     started = time.monotonic()
     root = Path(cfg.dataset.root)
     samples = read_samples(root, cfg.prompt.horizon_s, cfg.dataset.episodes)
+    cache_dir = cfg.resolved_cache_dir
+    cache = ResultCache(cache_dir / "cache.jsonl")  # refused here, before any model loads, if it is broken
     backend = make_backend(cfg)
     frames = _frame_reader(cfg) if backend.needs_images else None
     camera = None
@@ -208,8 +212,6 @@ def run(cfg: AnnotateConfig) -> dict[str, Any]:
             "Camera overlay: %s", camera or "none (no intrinsics and height known): top-down sketch only"
         )
     builder = RequestBuilder(cfg.prompt, cfg.meta_actions, camera, frames, backend.identity, cfg.style)
-    cache_dir = cfg.resolved_cache_dir
-    cache = ResultCache(cache_dir / "cache.jsonl")
     keys: dict[int, str] = {}
     progress = tqdm(
         total=len(samples), unit="sample", desc=f"{cfg.backend} rationales", disable=not cfg.progress
@@ -270,7 +272,7 @@ def run(cfg: AnnotateConfig) -> dict[str, Any]:
     return report
 
 
-@command("autotraces-annotate")
+@command("autotraces-annotate", bad_input=(JsonlLogError,))
 def main(cfg: AnnotateConfig) -> None:
     logger.info(pformat(asdict(cfg)))
     try:

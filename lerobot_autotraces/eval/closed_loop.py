@@ -5,8 +5,9 @@
 
 Episode k runs the scene of seed `seed + k` (the same seeds for every method, so methods are compared
 episode by episode). Each finished episode is appended to OUT/episodes.jsonl as it ends (a rerun with the
-same settings resumes after the last one); OUT/metrics.json, written last and atomically, holds every
-social-navigation metric's mean with a 95 % bootstrap interval over episodes.
+same settings runs only the missing seeds; every row is checked, see `jsonl_log`); OUT/metrics.json,
+written last and atomically, holds every social-navigation metric's mean with a 95 % bootstrap interval
+over episodes.
 """
 
 import json
@@ -19,6 +20,7 @@ from lerobot.envs.utils import env_to_policy_features
 from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
+from ..jsonl_log import JsonlLogError, missing_fields, read_log
 from .closed_loop_drivers import REFERENCES, Driver, PolicyDriver, ReferenceDriver
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
 from .owned_paths import remove_owned
@@ -103,17 +105,39 @@ def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> lis
     return [(metrics, log, policy_s / steps) for metrics, log in finished]
 
 
-def _read_done(out: Path, settings: dict) -> list[dict]:
-    path = out / EPISODES_FILE
-    if not path.is_file():
-        return []
-    rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
-    if rows and rows[0]["settings"] != settings:
-        raise EvalError(
-            f"{path} holds episodes run with other settings ({rows[0]['settings']}); use another "
-            "--output_dir or delete it."
+def check_counts(episodes: object, batch_size: object, where: str = "--") -> None:
+    """Refuse, before anything runs, an episode count or batch that is not a whole number >= 1."""
+    for name, value in (("episodes", episodes), ("batch_size", batch_size)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise EvalError(f"{where}{name}={value!r}: give a whole number of at least 1.")
+
+
+def _episode_problem(record: dict) -> str | None:
+    fields = {"seed": int, "metrics": dict, "policy_s_per_step": (int, float), "settings": dict}
+    problem = missing_fields(record, fields)
+    if problem is None and (missing := [m for m in HIGHER_IS_BETTER if m not in record["metrics"]]):
+        problem = f"its metrics lack {missing}"
+    return problem
+
+
+def read_episodes(
+    path: Path, settings: dict | None, fix: str = "use another --output_dir or delete it", repair: bool = True
+) -> list[dict]:
+    """The finished episodes of `path`, each checked: a torn last line is dropped (and redone), a row run
+    with other `settings` (None: any), a seed twice or a line that is no episode is refused."""
+    try:
+        return read_log(
+            path,
+            unit="episode",
+            check=_episode_problem,
+            settings=settings,
+            key=lambda row: row["seed"],
+            describe=lambda seed: f"seed {seed}",
+            fix=fix,
+            repair=repair,
         )
-    return rows
+    except JsonlLogError as err:
+        raise EvalError(str(err)) from None
 
 
 def summarize(rows: list[dict], bootstrap: Bootstrap | None) -> dict[str, dict]:
@@ -132,14 +156,30 @@ def summarize(rows: list[dict], bootstrap: Bootstrap | None) -> dict[str, dict]:
     return summary
 
 
-def compare(rows: list[dict], name: str, other_dir: Path, bootstrap: Bootstrap | None) -> dict:
-    """Paired differences (this - other) per metric over the seeds both runs share."""
-    summary = other_dir / METRICS_FILE
-    other_name = json.loads(summary.read_text())["method"] if summary.is_file() else other_dir.name
+def read_other(other_dir: Path, settings: dict) -> dict[int, dict]:
+    """The episodes (by seed) of the run to compare with, checked before this one runs: they must exist and
+    share this run's scene family and time limit (the same seeds then make the same episodes)."""
     path = other_dir / EPISODES_FILE
     if not path.is_file():
         raise EvalError(f"--compare_to={other_dir} has no {EPISODES_FILE}: not a closed-loop output.")
-    other = {r["seed"]: r for r in (json.loads(line) for line in path.read_text().splitlines() if line)}
+    # Another run's file: read, never rewritten.
+    rows = read_episodes(path, None, fix=f"rerun the evaluation in {other_dir}", repair=False)
+    same = {"task": settings["task"], "episode_time_s": settings["episode_time_s"]}
+    for row in rows:
+        if (theirs := {k: row["settings"].get(k) for k in same}) != same:
+            raise EvalError(
+                f"--compare_to={other_dir} ran seed {row['seed']} with {theirs}, this run with {same}: "
+                "a paired comparison needs the same episodes."
+            )
+    return {row["seed"]: row for row in rows}
+
+
+def compare(
+    rows: list[dict], name: str, other_dir: Path, other: dict[int, dict], bootstrap: Bootstrap | None
+) -> dict:
+    """Paired differences (this - other) per metric over the seeds both runs share (`other`: by seed)."""
+    summary = other_dir / METRICS_FILE
+    other_name = json.loads(summary.read_text())["method"] if summary.is_file() else other_dir.name
     shared = [row for row in rows if row["seed"] in other]
     if not shared:
         raise EvalError(f"{other_dir} ran none of these seeds: a paired comparison needs the same episodes.")
@@ -164,13 +204,15 @@ def _table(name: str, summary: dict) -> str:
 
 def evaluate_closed_loop(cfg) -> dict:
     """Run `cfg.episodes` seeded episodes of `cfg.task` with one method; write and return its metrics."""
+    check_counts(cfg.episodes, cfg.batch_size)
     out = Path(cfg.output_dir)
+    settings = _settings(cfg)
+    rows = read_episodes(out / EPISODES_FILE, settings)  # refused here, before anything runs or is removed
+    other = read_other(Path(cfg.compare_to), settings) if cfg.compare_to else None
     out.mkdir(parents=True, exist_ok=True)
     remove_owned(out / METRICS_FILE, out)  # an earlier run's: written again once these episodes are in
     env_cfg = AutoTracesSocialNavEnv(task=cfg.task, episode_time_s=cfg.episode_time_s)
     driver = _make_driver(cfg, env_cfg)
-    settings = _settings(cfg)
-    rows = _read_done(out, settings)
     seeds = [cfg.seed + k for k in range(cfg.episodes)]
     todo = [s for s in seeds if s not in {row["seed"] for row in rows}]
     envs = [SocialNavEnv(**env_cfg.gym_kwargs) for _ in range(min(cfg.batch_size, max(len(todo), 1)))]
@@ -207,7 +249,7 @@ def evaluate_closed_loop(cfg) -> dict:
         "metrics": summarize(rows, cfg.bootstrap),
     }
     if cfg.compare_to:
-        paired = compare(rows, result["method"], Path(cfg.compare_to), cfg.bootstrap)
+        paired = compare(rows, result["method"], Path(cfg.compare_to), other, cfg.bootstrap)
         result["comparison"] = {"to": str(cfg.compare_to), "metrics": paired}
     (out / "metrics.md").write_text(_table(result["method"], result["metrics"]))
     tmp = out / (METRICS_FILE + ".tmp")

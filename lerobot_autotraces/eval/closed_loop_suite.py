@@ -4,7 +4,7 @@ of one scene family, and each is compared with the suite's reference method epis
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .closed_loop import evaluate_closed_loop
+from .closed_loop import check_counts, evaluate_closed_loop
 from .closed_loop_drivers import REFERENCES
 from .evaluate import EvalConfig, PolicyRef
 
@@ -46,7 +46,9 @@ class ClosedLoopSpec:
 
 
 def check_closed_loop_spec(spec: ClosedLoopSpec, trained: list[str]) -> None:
-    """Refuse, before any training, a closed-loop section that names what the suite does not train."""
+    """Refuse, before any training, a closed-loop section that names what the suite does not train, or
+    runs no episode."""
+    check_counts(spec.episodes, spec.batch_size, where="closed_loop.")
     unknown = sorted(set(spec.methods or []) - set(trained))
     if unknown:
         raise ValueError(
