@@ -15,7 +15,7 @@ from collections.abc import Callable
 from typing import Any, NoReturn
 
 import draccus
-from draccus.utils import DecodingError
+from draccus.utils import DecodingError, ParsingError
 from lerobot.utils.utils import init_logging
 
 BAD_INPUT_EXIT_STATUS = 2
@@ -49,6 +49,11 @@ def command(name: str, bad_input: tuple[type[BaseException], ...] = ()) -> Calla
             except DecodingError as err:  # an option value of the wrong type (`--episodes=1.5`)
                 key = ".".join(err.key_path)
                 refuse(name, f"--{key}: {err.message}" if key else err.message)
+            except ParsingError as err:
+                # A nested config's own check (its __post_init__) refused a value: that is bad input too.
+                if isinstance(err.__cause__, (ValueError, *bad_input)):
+                    refuse(name, err.__cause__)
+                raise
             except bad_input as err:
                 refuse(name, err)
 

@@ -17,7 +17,7 @@ import os
 import shutil
 import time
 from concurrent.futures import ProcessPoolExecutor, as_completed
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Literal
 
@@ -33,6 +33,7 @@ from lerobot_autotraces.world.raw_writers import (
 )
 
 from ..cli import command
+from .recovery import RecoverySettings
 from .render import Camera, Renderer
 from .scenes import FAMILIES, episode_scene
 from .simulate import Episode, SimulationSettings, simulate
@@ -115,6 +116,8 @@ class WorldConfig:
     twins: bool = False
     # Replace an earlier world in output_dir (only a folder this tool wrote, finished or not).
     overwrite: bool = False
+    # Recovery data: perturbed starts and pushes on the executed turn rate that the planner corrects.
+    recovery: RecoverySettings = field(default_factory=RecoverySettings)
 
     def __post_init__(self) -> None:
         self.output_dir = Path(self.output_dir)
@@ -147,7 +150,7 @@ class WorldConfig:
         return FORMATS[self.format].image_size if self.image_size is None else _parse_size(self.image_size)
 
     def simulation(self) -> SimulationSettings:
-        return SimulationSettings(max_duration_s=self.max_duration_s)
+        return SimulationSettings(max_duration_s=self.max_duration_s, recovery=self.recovery)
 
 
 def _robot(cfg: WorldConfig, index: int) -> str:
@@ -207,6 +210,8 @@ def write_episode(cfg: WorldConfig, index: int) -> list[dict[str, Any]]:
         },
         **episode.summary(),
     }
+    if cfg.recovery.active:
+        entry["recovery"] = asdict(cfg.recovery)
     poses = episode.robot[steps]
     jpegs, mirrored = _frames(renderer, episode, steps, cfg.jpeg_quality, cfg.twins)
     if cfg.format == "scand":

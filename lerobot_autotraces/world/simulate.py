@@ -12,6 +12,7 @@ import numpy as np
 
 from .pedestrians import Crowd, SocialForceParams
 from .planner import LocalPlanner, PlannerSettings, RobotLimits, rollout
+from .recovery import RecoverySettings, TurnPushes, perturbed_start
 from .scenes import Scene
 
 
@@ -33,6 +34,8 @@ class SimulationSettings:
     planner: PlannerSettings = field(default_factory=PlannerSettings)
     # Pedestrian model.
     crowd: SocialForceParams = field(default_factory=SocialForceParams)
+    # Perturbed starts and pushes the planner corrects (recovery data); none by default.
+    recovery: RecoverySettings = field(default_factory=RecoverySettings)
 
 
 @dataclass
@@ -104,7 +107,12 @@ def simulate(scene: Scene, settings: SimulationSettings | None = None) -> Episod
     goals = [np.asarray(goal, dtype=np.float64) for goal in scene.robot_goals]
     target = 0
     planner.set_goal(goals[target])
+    # Its own stream: recovery options never change the pedestrians' noise.
+    rng = np.random.default_rng([scene.seed, 1])
     pose = np.asarray(scene.robot_start, dtype=np.float64)
+    if settings.recovery.start_offset_m or settings.recovery.start_yaw_deg:
+        pose = perturbed_start(scene, settings.recovery, lim.radius, rng)
+    push = TurnPushes(settings.recovery, dt, rng)
     speed = turn = 0.0
     robot, commands, people, headings = [], [], [], []
     reached = False
@@ -128,6 +136,7 @@ def simulate(scene: Scene, settings: SimulationSettings | None = None) -> Episod
             )
         velocity = speed * np.array([math.cos(pose[2]), math.sin(pose[2])])
         crowd.step(dt, scene.obstacle_field, pose[:2], velocity, lim.radius)
+        turn = push(turn, lim.max_turn_rate)
         pose = rollout(pose, np.array([speed]), np.array([turn]), np.array([dt]))[0, 0]
         pose[2] = math.remainder(pose[2], 2 * math.pi)
     return Episode(
