@@ -153,6 +153,7 @@ class ConvertConfig:
             "--pair_tolerance_s must be >= 0": self.pair_tolerance_s >= 0,
             "--max_speed_mps must be > 0": self.max_speed_mps > 0,
             "--min_segment_frames must be >= 1": self.min_segment_frames >= 1,
+            f"--seed must be >= 0, not {self.seed}": self.seed >= 0,
         }
         for message, ok in checks.items():
             if not ok:

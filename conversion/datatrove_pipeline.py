@@ -15,12 +15,17 @@ import time
 from pathlib import Path
 from typing import Any
 
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from lerobot_autotraces.dataset_contract import IMAGE_KEY, STATE_KEY
+
 from . import output
 from .convert import ConvertConfig
 from .errors import ConversionError
 from .pipeline import MACHINE_SETTINGS, ShardPlan, assemble, fault, plan, worker_pool
 from .recording import Recording
-from .shard import convert_recording
+from .shard import ShardSettings, convert_recording
 
 try:
     from datatrove.executor import LocalPipelineExecutor, SlurmPipelineExecutor
@@ -34,6 +39,8 @@ except ImportError as err:  # an optional extra
 logger = logging.getLogger(__name__)
 
 SETTINGS_FILE = "settings.json"
+# What a report entry's status can be (convert_recording's results).
+ENTRY_STATUSES = ("converted", "failed", "empty")
 # What a finished run leaves in the work folder; a new run clears them (old completion markers included).
 LOG_FOLDERS = ("logs", "logs_aggregate", "slurm_logs")
 
@@ -60,19 +67,65 @@ class WorkFolder:
 
     def completed_entry(self, index: int) -> dict[str, Any] | None:
         """The recording's report entry if its shard is written and matches it (None: convert it again)."""
+        return self.shard_state(index)[0]
+
+    def shard_state(self, index: int) -> tuple[dict[str, Any] | None, str | None]:
+        """(the finished entry, None), or (None, why the recording is converted again: None when it
+        simply never finished). A damaged entry or shard (not JSON, truncated parquet, counts that
+        disagree) is redone, never merged: its data could not be trusted."""
         path = self.entry(index)
         if not path.is_file():
-            return None
-        entry = json.loads(path.read_text())
+            return None, None
+        entry = _read_json(path)
+        if not isinstance(entry, dict) or entry.get("status") not in ENTRY_STATUSES:
+            return None, f"{path} is not a report entry (not JSON, or no known status)"
         if entry["status"] != "converted":
-            return entry  # failed and empty files are results too
-        info_path = self.shard(index) / "meta" / "info.json"
-        if not info_path.is_file():
-            return None
-        info = json.loads(info_path.read_text())
-        counts_match = info["total_episodes"] == entry["episodes"] and info["total_frames"] == entry["frames"]
-        data_written = any((self.shard(index) / "data").rglob("*.parquet"))
-        return entry if counts_match and data_written else None
+            return entry, None  # failed and empty files are results too
+        shard = self.shard(index)
+        info = _read_json(shard / "meta" / "info.json")
+        if not isinstance(info, dict):
+            return None, f"{shard / 'meta' / 'info.json'} is missing or not JSON"
+        if (info.get("total_episodes"), info.get("total_frames")) != (
+            entry.get("episodes"),
+            entry.get("frames"),
+        ):
+            return None, f"{shard} holds other episode or frame counts than {path}"
+        rows = 0
+        tables = sorted(shard.rglob("*.parquet"))
+        for table in tables:
+            try:
+                metadata = pq.read_metadata(table)
+            except (OSError, ValueError, pa.ArrowException) as err:  # truncated or damaged
+                return None, f"{table} is damaged ({type(err).__name__}: {' '.join(str(err).split())})"
+            if table.is_relative_to(shard / "data"):
+                rows += metadata.num_rows
+        if not any(t.is_relative_to(shard / "data") for t in tables) or rows != entry["frames"]:
+            return None, f"{shard / 'data'} holds {rows} frames, not the {entry['frames']} of {path}"
+        return entry, None
+
+    def shard_problem(self, index: int, settings: ShardSettings) -> str | None:
+        """How a finished shard contradicts this run's settings (None: it does not), read from its
+        info.json: a state width of another --history, another image size, frame rate or storage."""
+        info = _read_json(self.shard(index) / "meta" / "info.json")
+        features = info.get("features", {}) if isinstance(info, dict) else {}
+        state = (features.get(STATE_KEY) or {}).get("shape")
+        width, height = settings.image_size
+        wanted = {
+            f"'{STATE_KEY}' shape": (list(state or []), [2 * settings.history_length + 2]),
+            f"'{IMAGE_KEY}' shape": (
+                list((features.get(IMAGE_KEY) or {}).get("shape") or []),
+                [height, width, 3],
+            ),
+            f"'{IMAGE_KEY}' storage": (
+                (features.get(IMAGE_KEY) or {}).get("dtype"),
+                "video" if settings.use_videos else "image",
+            ),
+            "fps": (info.get("fps") if isinstance(info, dict) else None, settings.sampling.fps),
+        }
+        differ = [
+            f"{name} {have} (this run: {want})" for name, (have, want) in wanted.items() if have != want
+        ]
+        return "; ".join(differ) or None
 
     def write_entry(self, index: int, entry: dict[str, Any]) -> None:
         """Written after the shard and atomically: an entry on disk means its shard is complete."""
@@ -81,6 +134,14 @@ class WorkFolder:
         temporary = path.with_suffix(f".tmp-{os.getpid()}")
         temporary.write_text(json.dumps(entry, default=float))
         os.replace(temporary, path)
+
+
+def _read_json(path: Path) -> Any:
+    """The JSON in `path`, or None when it is missing or not JSON."""
+    try:
+        return json.loads(path.read_text())
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None
 
 
 def task_ranges(count: int, tasks: int) -> list[range]:
@@ -103,7 +164,9 @@ class ConvertShards(PipelineStep):
         ids = self.shard_plan.shard_ids
         for position in task_ranges(len(ids), world_size)[rank]:
             index = ids[position]
-            entry = folder.completed_entry(index)
+            entry, damage = folder.shard_state(index)
+            if damage is not None:
+                logger.warning("Converting %s again: %s", self.shard_plan.recordings[index].name, damage)
             if entry is None:
                 shutil.rmtree(folder.shard(index), ignore_errors=True)
                 entry = convert_recording(self.shard_plan.recordings[index], folder.shard(index), settings)
@@ -131,7 +194,25 @@ class AggregateSplits(PipelineStep):
         aggregate(self.cfg, self.shard_plan, self.work, start)
 
 
+def check_resumed_shards(cfg: ConvertConfig, shard_plan: ShardPlan, work: Path) -> None:
+    """Refuse, naming the recording and each setting, finished shards made with other settings than this
+    run's (a work folder whose settings.json was edited): merged, they would publish a dataset whose
+    navigation.json contradicts its own features."""
+    folder, settings = WorkFolder(work), cfg.shard_settings()
+    for index in shard_plan.shard_ids:
+        entry = folder.completed_entry(index)
+        if entry is None or entry["status"] != "converted":
+            continue
+        if problem := folder.shard_problem(index, settings):
+            raise ConversionError(
+                f"{folder.shard(index)} (recording {shard_plan.recordings[index].name}) was made with other "
+                f"settings: {problem}; {work / SETTINGS_FILE} does not say what its shards were made with. "
+                f"Delete {work} to start over"
+            )
+
+
 def aggregate(cfg: ConvertConfig, shard_plan: ShardPlan, work: Path, start: float) -> dict[str, Any]:
+    check_resumed_shards(cfg, shard_plan, work)
     folder = WorkFolder(work)
     results, missing = {}, []
     for index in shard_plan.shard_ids:
@@ -166,8 +247,15 @@ def _prepare(cfg: ConvertConfig, shard_plan: ShardPlan, tasks: int) -> Path:
     settings = {k: v for k, v in cfg.settings().items() if k not in MACHINE_SETTINGS}
     settings |= {"tasks": tasks, "recordings": [r.name for r in shard_plan.recordings]}
     path = work / SETTINGS_FILE
+    if work.exists() and not work.is_dir():
+        raise ConversionError(f"--work_dir={work} is a file, not a folder")
     if path.is_file():
-        previous = json.loads(path.read_text())
+        previous = _read_json(path)
+        if not isinstance(previous, dict):
+            raise ConversionError(
+                f"{path} is not a JSON object (damaged or edited): it no longer says what the shards in "
+                f"{work} were made with; delete that folder to start over"
+            )
         changed = sorted(k for k in previous.keys() | settings.keys() if previous.get(k) != settings.get(k))
         if changed:
             raise ConversionError(
@@ -189,7 +277,9 @@ def _executor_plan(cfg: ConvertConfig, recordings: list[Recording] | None) -> tu
     output.check_target(cfg.output_dir.resolve(), cfg.overwrite)
     shard_plan = plan(cfg, recordings)
     tasks = max(1, min(cfg.tasks or len(shard_plan.shard_ids), len(shard_plan.shard_ids)))
-    return shard_plan, _prepare(cfg, shard_plan, tasks), tasks
+    work = _prepare(cfg, shard_plan, tasks)
+    check_resumed_shards(cfg, shard_plan, work)  # before any task runs
+    return shard_plan, work, tasks
 
 
 def _reopen_invalid_tasks(work: Path, shard_plan: ShardPlan, tasks: int) -> None:

@@ -15,9 +15,15 @@ from typing import Any
 from lerobot.datasets.aggregate import aggregate_datasets
 from lerobot.datasets.io_utils import load_info, write_info
 
-from lerobot_autotraces.dataset_contract import write_navigation_metadata
+from lerobot_autotraces.dataset_contract import (
+    IMAGE_KEY,
+    NAVIGATION_METADATA,
+    STATE_KEY,
+    write_navigation_metadata,
+)
 
 from .dataset_card import write_dataset_card
+from .errors import ConversionError
 
 # Datasets merged per aggregate_datasets call.
 FAN_IN = 32
@@ -47,6 +53,29 @@ def merge_shards(
     aggregate_and_remove(level, root, repo_id, remove=depth > 0 or not keep_shards)
 
 
+def check_navigation_matches(root: Path, features: dict[str, Any], navigation: dict[str, Any]) -> None:
+    """Refuse to publish a split whose navigation.json would contradict its own features: the state's
+    width must be 2L+2 for its history_length, the image its WIDTHxHEIGHT (shards made with other
+    settings than the run's would otherwise be merged under the run's navigation.json)."""
+    differ = []
+    state = list(features.get(STATE_KEY, {}).get("shape") or [])
+    history = navigation["history_length"]
+    if state != [2 * history + 2]:
+        differ.append(
+            f"'{STATE_KEY}' has shape {state}, not [{2 * history + 2}] for history_length={history}"
+        )
+    width, _, height = str(navigation.get("image_size", "")).lower().partition("x")
+    image = list(features.get(IMAGE_KEY, {}).get("shape") or [])
+    if width.isdigit() and height.isdigit() and image[:2] != [int(height), int(width)]:
+        differ.append(f"'{IMAGE_KEY}' has shape {image}, not {navigation['image_size']} (WIDTHxHEIGHT)")
+    if differ:
+        raise ConversionError(
+            f"{root.name}: the merged shards contradict the {NAVIGATION_METADATA} this run would write: "
+            + "; ".join(differ)
+            + " (shards made with other settings); nothing is published"
+        )
+
+
 def finish_split(
     root: Path,
     repo_id: str,
@@ -60,6 +89,7 @@ def finish_split(
     merge_shards([shard for _, shard in converted], root, repo_id, pool, keep_shards)
     robot = ",".join(sorted({entry["robot"] for entry, _ in converted}))
     info = load_info(root)
+    check_navigation_matches(root, info.features, navigation)
     info.robot_type = robot  # shards carry none: LeRobot merges only equal robot types
     write_info(info, root)
     sources = [

@@ -48,7 +48,10 @@ def begin(out: Path, overwrite: bool) -> Path:
 
 
 def check_target(out: Path, overwrite: bool) -> None:
-    """Refuse an OUT that holds a conversion (unless replaced) or splits that are not conversion output."""
+    """Refuse an OUT that is a file, holds a conversion (unless replaced) or splits that are not conversion
+    output."""
+    if out.exists() and not out.is_dir():
+        raise ConversionError(f"--output_dir={out} is a file, not a folder")
     if (out / REPORT_FILE).exists() and not overwrite:
         raise ConversionError(f"{out} already holds a conversion; pass --overwrite=true to replace it")
     for split in SPLITS:

@@ -16,9 +16,9 @@ from dataclasses import dataclass, fields, replace
 
 import numpy as np
 
-logger = logging.getLogger(__name__)
+from .dataset_contract import CAMERA_FIELDS
 
-CAMERA_FIELDS = ("fx", "fy", "cx", "cy", "height_m")
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)

@@ -25,8 +25,10 @@ SVT_LOG_LEVEL = "1"
 
 
 def refuse(command: str, problem: object) -> NoReturn:
-    """End `command` for bad input: one line naming the problem, exit status 2."""
-    print(f"{command}: {problem}", file=sys.stderr, flush=True)
+    """End `command` for bad input: one line naming the problem (a message of several lines, such as
+    draccus' for a misspelled key in a nested section, is joined into one), exit status 2."""
+    line = " ".join(str(problem).split())
+    print(f"{command}: {line}", file=sys.stderr, flush=True)
     raise SystemExit(BAD_INPUT_EXIT_STATUS)
 
 

@@ -5,6 +5,7 @@ which imports nothing of the project, so any part can depend on it.
 """
 
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,15 @@ POSE_KEY = "pose"
 FRAME_CONVENTION = "robot frame at t: x forward, y left, metres; action = SE(2) motion t -> t+1"
 # Written since the contract stopped giving an episode's last frame an invented zero action.
 EPISODE_END_CONVENTION = "an episode's final pose is no frame: it ends the last frame's action (real motion)"
+# What readers take from meta/navigation.json, and what each must be when present (null = not recorded).
+NAVIGATION_WHOLE_FIELDS = ("history_length", "goal_horizon_steps")
+NAVIGATION_NUMBER_FIELDS = ("fps", "waypoint_spacing_s", "goal_horizon_s")
+# The `camera` entry: a pinhole's intrinsics (pixels) and height above the ground (m).
+CAMERA_FIELDS = ("fx", "fy", "cx", "cy", "height_m")
+
+
+class NavigationMetadataError(ValueError):
+    """meta/navigation.json is not what the contract writes; the message names the file and the field."""
 
 
 def contract_features(
@@ -84,11 +94,57 @@ def write_navigation_metadata(
 
 
 def read_navigation_metadata(root: str | Path) -> dict[str, Any] | None:
-    """The converters' record of history length, waypoint spacing, goal horizon, source and frames."""
+    """The converters' record of history length, waypoint spacing, goal horizon, source and frames (None
+    when the dataset has none), checked before anyone reads it: NavigationMetadataError names the file
+    and the field when it is no JSON object or a field the readers use has the wrong type."""
     path = Path(root) / NAVIGATION_METADATA
     if not path.is_file():
         return None
-    return json.loads(path.read_text())
+    fix = "rewrite it or convert the dataset again"
+    try:
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as err:
+        raise NavigationMetadataError(f"{path} cannot be read as text ({err}): {fix}.") from err
+    if not text.strip():
+        raise NavigationMetadataError(f"{path} is empty: {fix}.")
+    try:
+        navigation = json.loads(text)
+    except json.JSONDecodeError as err:
+        raise NavigationMetadataError(f"{path} is not valid JSON ({err}): {fix}.") from err
+    if not isinstance(navigation, dict):
+        raise NavigationMetadataError(
+            f"{path} holds a JSON {type(navigation).__name__}, not an object of named fields: {fix}."
+        )
+    problem = navigation_problem(navigation)
+    if problem is not None:
+        raise NavigationMetadataError(f"{path}: {problem}; {fix}.")
+    return navigation
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def navigation_problem(navigation: dict[str, Any]) -> str | None:
+    """What is wrong with the fields of a navigation.json that readers use (None: nothing)."""
+    for name in NAVIGATION_WHOLE_FIELDS:
+        value = navigation.get(name)
+        if value is not None and not (_is_number(value) and float(value).is_integer() and value >= 0):
+            return f"{name} is {value!r}, not a whole number >= 0"
+    for name in NAVIGATION_NUMBER_FIELDS:
+        value = navigation.get(name)
+        if value is not None and not (_is_number(value) and value >= 0):
+            return f"{name} is {value!r}, not a finite number >= 0"
+    camera = navigation.get("camera")
+    if camera is None:
+        return None
+    if not isinstance(camera, dict):
+        return f"camera is {camera!r}, not an object of {', '.join(CAMERA_FIELDS)}"
+    for name in CAMERA_FIELDS:
+        value = camera.get(name)
+        if value is not None and not _is_number(value):
+            return f"camera.{name} is {value!r}, not a finite number"
+    return None
 
 
 def wrap_angle(angle: np.ndarray) -> np.ndarray:

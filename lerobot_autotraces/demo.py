@@ -6,8 +6,8 @@
 Synthetic world (SCAND-style ROS1 bags) -> autotraces-convert -> autotraces-annotate (offline
 geometric rationales) -> stage 1 -> stage 2 (stock lerobot-train) -> the text baseline, ACT and
 constant velocity -> autotraces-eval on a held-out split and a held-out scene family -> a few closed-loop
-episodes of the held-out family in the social-navigation environment -> report.md. Every stage is
-skipped when its output is already there, so a rerun resumes.
+episodes of each trained family and of the held-out one in the social-navigation environment -> report.md.
+Every stage is skipped when its output is already there, so a rerun resumes.
 """
 
 import json
@@ -60,14 +60,17 @@ class DemoScale:
     # Closed loop: seeded episodes of the held-out family and each one's time limit (s).
     closed_loop_episodes: int
     closed_loop_time_s: float
+    # Closed loop: seeded episodes of each trained family.
+    closed_loop_trained_episodes: int
 
 
 # Sized for 20 minutes on 2 cores. The `text` baseline's steps are longer (history and answers written as
 # digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2. The world, its splits and the
 # budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen.
-FULL = DemoScale("smollm2", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3, 4, 120.0)
-QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3, 2, 4.0)
-# Closed loop in the demo: `point` and ACT re-plan every 5 s beside the references. The text baseline
+FULL = DemoScale("smollm2", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3, 4, 120.0, 2)
+QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3, 2, 4.0, 1)
+# Closed loop in the demo: `point` and ACT re-plan every 5 s beside the references, on each trained family
+# (2 episodes each) and the held-out one (4). The text baseline
 # writes ~140 tokens per re-plan (minutes per episode on a CPU); it runs closed-loop in synthetic_cpu.
 CLOSED_LOOP_METHODS = ["autotraces-point", "act"]
 CLOSED_LOOP_REPLAN_STEPS = 5
@@ -178,8 +181,10 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
         # One batch per horizon: a cached decoding step costs about the same for 1 or 24 samples on CPU.
         batch_size=scale.eval_samples,
         closed_loop=ClosedLoopSpec(
-            task=HELD_OUT_FAMILY,
+            # None: the trained families (TRAIN_FAMILIES) and the held-out one, each its own block of seeds.
+            tasks=None,
             episodes=scale.closed_loop_episodes,
+            trained_episodes=scale.closed_loop_trained_episodes,
             episode_time_s=scale.closed_loop_time_s,
             batch_size=scale.closed_loop_episodes,
             n_action_steps=CLOSED_LOOP_REPLAN_STEPS,
@@ -275,15 +280,19 @@ def write_report(
             f"![L2 against horizon]({test}/l2_vs_horizon.png)",
             "",
         ]
+    # The suite's closed-loop report, its family sections one level below this one's.
     closed_loop = (out / "closed_loop" / "closed_loop.md").read_text().split("\n", 1)[-1]
+    closed_loop = closed_loop.replace("\n## ", "\n### ")
+    trained = ", ".join(f"`{t}`" for t in TRAIN_FAMILIES.split(","))
     lines += [
-        f"## Closed loop on `{HELD_OUT_FAMILY}`",
+        "## Closed loop on the trained families and the held-out one",
         "",
-        f"{scale.closed_loop_episodes} seeded episodes per method (too few to separate most methods: read "
-        f"the intervals); policies re-plan every {CLOSED_LOOP_REPLAN_STEPS} steps. `expert` is the world's "
-        "own planner, an upper bound.",
+        f"{scale.closed_loop_trained_episodes} seeded episodes per method of each trained family ({trained}) "
+        f"and {scale.closed_loop_episodes} of the held-out `{HELD_OUT_FAMILY}` (too few to separate most "
+        f"methods: read the intervals); policies re-plan every {CLOSED_LOOP_REPLAN_STEPS} steps. `expert` is "
+        "the world's own planner, an upper bound.",
         closed_loop,
-        "![rollouts](closed_loop/autotraces-point/rollouts.png)",
+        f"![rollouts](closed_loop/{HELD_OUT_FAMILY}/autotraces-point/rollouts.png)",
         "",
     ]
     lines += [f"Wall-clock: {seconds:.0f} s for the stages this run did (finished ones are skipped)."]

@@ -55,6 +55,23 @@ class SampleDataConfig:
     # Store frames as video (true) or images.
     use_videos: bool = True
 
+    def __post_init__(self) -> None:
+        """Refuse, naming the option and its range, a value no dataset can be written with."""
+        for name, low, high in (
+            ("episodes", 1, 100_000),
+            ("frames", 1, 100_000),
+            ("fps", 1, 1000),
+            ("history_length", 1, 64),
+            ("seed", 0, 2**63 - 1),
+        ):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+                raise ValueError(f"--{name}={value!r}: give a whole number in [{low}, {high}].")
+        if not (isinstance(self.goal_horizon_s, int | float) and 0 <= self.goal_horizon_s <= 3600):
+            raise ValueError(
+                f"--goal_horizon_s={self.goal_horizon_s!r}: give a number of seconds in [0, 3600]."
+            )
+
 
 def arc_path(rng: np.random.Generator, frames: int, dt: float) -> np.ndarray:
     """(frames, 3) poses of a unicycle driving random straight/left/right arcs at ~1 m/s."""
@@ -135,6 +152,9 @@ def write_sample_dataset(cfg: SampleDataConfig) -> LeRobotDataset:
 
 @command("autotraces-sample-data", bad_input=(FileExistsError, ValueError))
 def main(cfg: SampleDataConfig) -> None:
+    if Path(cfg.output_dir).exists():
+        kind = "folder" if Path(cfg.output_dir).is_dir() else "file"
+        raise FileExistsError(f"--output_dir={cfg.output_dir} is an existing {kind}: give a new folder.")
     dataset = write_sample_dataset(cfg)
     logger.info(
         "Wrote %d episodes, %d frames to %s", dataset.num_episodes, dataset.num_frames, cfg.output_dir

@@ -49,8 +49,17 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
             MethodSpec(name="constant_velocity", baseline="constant_velocity"),
         ],
         claims=[ClaimSpec(better="autotraces-point", worse="constant_velocity", source="paper Table 1")],
+        # Two families, each its own block of seeds; a closed-loop learning curve on validation seeds.
         closed_loop=ClosedLoopSpec(
-            episodes=2, batch_size=2, episode_time_s=3, n_action_steps=2, references=["straight_to_goal"]
+            tasks=["corridor", "office"],
+            episodes=2,
+            batch_size=2,
+            episode_time_s=3,
+            n_action_steps=2,
+            references=["straight_to_goal"],
+            learning_curve_episodes=2,
+            learning_curve_seed=5000,
+            learning_curve_tasks=["corridor"],
         ),
     )
     results = run_benchmark(cfg)
@@ -73,13 +82,32 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
     )
     curve = summary["learning_curves"]["autotraces-point"]
     assert [point["step"] for point in curve] == [1, 2] and all(p["L2"] is not None for p in curve)
+    assert [point["samples"] for point in curve] == [2, 4]  # steps x batch size 2
     assert (tmp_path / "learning_curve.png").stat().st_size > 5_000
-    # Closed loop: the trained methods and the reference drive the same seeded episodes, paired.
-    assert set(summary["closed_loop"]) == {"autotraces-point", "act", "straight_to_goal"}
-    assert all(r["seeds"] == [1000, 1001] for r in summary["closed_loop"].values())
-    assert summary["closed_loop"]["act"]["n_action_steps"] == 2
+    # The closed-loop learning curve of the same run's checkpoints, on validation seeds of its own.
+    closed_curve = summary["closed_loop_learning_curves"]["autotraces-point"]
+    assert [(p["step"], p["samples"], p["episodes"]) for p in closed_curve] == [(1, 2, 2), (2, 4, 2)]
+    assert all(0.0 <= p["success"] <= 1.0 and set(p["tasks"]) == {"corridor"} for p in closed_curve)
+    curve_runs = tmp_path / "learning_curves" / "autotraces-point" / "closed_loop" / "corridor"
+    for step in ("000001", "000002"):
+        episodes = [json.loads(line) for line in (curve_runs / step / "episodes.jsonl").open()]
+        assert [episode["seed"] for episode in episodes] == [5000, 5001]
+    # Closed loop: per family, the trained methods and the reference drive the same seeded episodes, each
+    # method paired with the compared method and with every reference.
+    closed = summary["closed_loop"]["tasks"]
+    assert list(closed) == ["corridor", "office"]
+    for task, runs in closed.items():
+        assert set(runs) == {"autotraces-point", "act", "straight_to_goal"}
+        assert all(r["seeds"] == [1000, 1001] and r["task"] == task for r in runs.values())
+        assert runs["act"]["n_action_steps"] == 2
+        assert runs["act"]["comparison"]["to"] == str(tmp_path / "closed_loop" / task / "autotraces-point")
+        for name in ("autotraces-point", "act"):
+            assert runs[name]["paired"]["straight_to_goal"]["success"]["n"] == 2
+            assert (tmp_path / "closed_loop" / task / name / "metrics.json").is_file()
     report = (tmp_path / "closed_loop" / "closed_loop.md").read_text()
-    assert "| act |" in report and "Paired differences to `autotraces-point`" in report
+    assert "## `corridor` (training families not known)" in report and "## `office`" in report
+    assert report.count("Paired differences to `autotraces-point`") == 2
+    assert report.count("| act | straight_to_goal |") == 2
 
     weights = tmp_path / "runs" / "act" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors"
     trained_at = weights.stat().st_mtime_ns

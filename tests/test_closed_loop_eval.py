@@ -206,3 +206,137 @@ def test_fewer_than_one_episode_is_refused_with_exit_status_2(tmp_path, capsys, 
         evaluate_closed_loop(_cfg(tmp_path, "run", "constant_velocity", episodes=0))
     with pytest.raises(ValueError, match="closed_loop.episodes=0"):
         check_closed_loop_spec(ClosedLoopSpec(episodes=0, methods=[]), [])
+
+
+# Several scene families: each its own block of seeds and folder, the trained ones and the held-out one.
+
+
+def test_several_tasks_each_run_their_own_block_into_their_folder_with_a_summary(tmp_path, capsys):
+    from lerobot_autotraces.eval.closed_loop import evaluate_closed_loop_tasks
+
+    still = _cfg(tmp_path, "still", "constant_velocity", task=None, tasks="corridor,office", episodes=2)
+    evaluate_closed_loop_tasks(still)
+    summary = evaluate_closed_loop_tasks(
+        _cfg(tmp_path, "straight", "straight_to_goal", task=None, tasks=["corridor", "office"], episodes=2,
+             compare_to=str(tmp_path / "still"))
+    )  # fmt: skip
+    assert summary["tasks"] == ["corridor", "office"] and list(summary["results"]) == ["corridor", "office"]
+    for task in ("corridor", "office"):
+        result = summary["results"][task]
+        assert result["task"] == task and result["seeds"] == [1000, 1001]
+        rows = [json.loads(line) for line in (tmp_path / "straight" / task / EPISODES_FILE).open()]
+        assert {row["settings"]["task"] for row in rows} == {task}
+        # Paired with the other method's run of the same family, never another family's.
+        assert result["comparison"]["to"] == str(tmp_path / "still" / task)
+        assert result["comparison"]["metrics"]["success"]["n"] == 2
+    # The same seeds, other families: other scenes.
+    corridor, office = (
+        summary["results"][t]["metrics"]["path_length_ratio"]["mean"] for t in ("corridor", "office")
+    )
+    assert corridor != office
+    on_disk = json.loads((tmp_path / "straight" / "summary.json").read_text())
+    assert on_disk["results"]["office"]["metrics"] == summary["results"]["office"]["metrics"]
+    table = (tmp_path / "straight" / "summary.md").read_text()
+    assert "| corridor | 2 |" in table and "| office | 2 |" in table
+    # The command line: a comma-separated list, refused with --task beside it or with an unknown family.
+    out = str(tmp_path / "cli")
+
+    def tasks(value: str) -> list[str]:
+        return [arg for arg in _cli(out, f"--tasks={value}") if not arg.startswith("--task=")]
+
+    main(tasks("corridor,office"))
+    assert json.loads((tmp_path / "cli" / "summary.json").read_text())["tasks"] == ["corridor", "office"]
+    assert "not both" in refusal(capsys, main, _cli(out, "--tasks=corridor,office"))
+    line = refusal(capsys, main, tasks("corridor,atrium"))
+    assert "unknown scene families ['atrium']" in line
+
+
+def _suite_families(**spec):
+    from lerobot_autotraces.eval.closed_loop_suite import closed_loop_families
+    from lerobot_autotraces.eval.synthetic_data import SyntheticDataSpec
+
+    synthetic = SyntheticDataSpec(families="corridor,plaza", held_out_family="office")
+    return ClosedLoopSpec(**spec), closed_loop_families(ClosedLoopSpec(**spec), synthetic)
+
+
+def test_a_suite_runs_every_trained_family_and_the_held_out_one_by_default():
+    from lerobot_autotraces.eval.closed_loop_suite import closed_loop_families
+
+    spec, families = _suite_families()
+    assert families.tasks == ["corridor", "plaza", "office"] and families.trained == ["corridor", "plaza"]
+    assert families.held_out == ["office"] and families.curve_tasks == ["corridor", "plaza"]
+    # Without a synthetic world: `office`, as before; the older `task:` key still reads as one family.
+    assert closed_loop_families(ClosedLoopSpec()).tasks == ["office"]
+    assert closed_loop_families(ClosedLoopSpec(task="street")).tasks == ["street"]
+    with pytest.raises(ValueError, match="give one"):
+        closed_loop_families(ClosedLoopSpec(task="street", tasks=["office"]))
+    with pytest.raises(ValueError, match="atrium"):
+        closed_loop_families(ClosedLoopSpec(tasks="corridor,atrium"))
+    # The learning curve's validation seeds are never the reported ones.
+    spec, families = _suite_families(episodes=4, learning_curve_episodes=2, learning_curve_seed=1003)
+    with pytest.raises(ValueError, match="overlaps the reported seeds 1000-1003"):
+        check_closed_loop_spec(spec, ["autotraces-point"], families)
+
+
+def test_the_suite_s_closed_loop_reports_each_family_apart_with_its_pairings(tmp_path):
+    from lerobot_autotraces.eval.benchmark import BenchmarkConfig
+    from lerobot_autotraces.eval.closed_loop_suite import run_closed_loop
+
+    spec, families = _suite_families(
+        tasks=["corridor", "office"], episodes=2, trained_episodes=1, episode_time_s=3, batch_size=2,
+        methods=[], references=["straight_to_goal", "constant_velocity"], compare_to="constant_velocity",
+    )  # fmt: skip
+    summary = run_closed_loop(spec, {}, tmp_path, BenchmarkConfig(), families)
+    assert summary["trained_families"] == ["corridor", "plaza"] and summary["held_out_families"] == ["office"]
+    runs = summary["tasks"]
+    assert list(runs) == ["corridor", "office"]
+    assert runs["corridor"]["straight_to_goal"]["seeds"] == [1000]  # trained_episodes
+    assert runs["office"]["straight_to_goal"]["seeds"] == [1000, 1001]
+    for task in ("corridor", "office"):
+        assert runs[task]["straight_to_goal"]["comparison"]["to"] == str(
+            tmp_path / task / "constant_velocity"
+        )
+        for name in ("straight_to_goal", "constant_velocity"):
+            assert (tmp_path / task / name / "metrics.json").is_file()
+    report = (tmp_path / "closed_loop.md").read_text()
+    assert (
+        "Trained on (the suite's synthetic world): `corridor`, `plaza`; held out, never trained on: `office`"
+        in report
+    )
+    assert "## `corridor` (trained on): 1 episode, seed 1000" in report
+    assert "## `office` (held out, never trained on): 2 episodes, seeds 1000-1001" in report
+    assert report.count("| straight_to_goal |") == 4  # a metrics row and a paired row per family
+
+
+def test_closed_loop_seeds_a_recording_was_made_with_are_refused_before_anything_runs(tmp_path):
+    from lerobot_autotraces.eval.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
+    from lerobot_autotraces.eval.synthetic_data import SyntheticDataSpec
+    from lerobot_autotraces.world.scenes import corpus_scene_seed
+
+    synthetic = SyntheticDataSpec(families="corridor,plaza,street", episodes=4, held_out_episodes=2, seed=0)
+    recorded = corpus_scene_seed(0, 2)  # the third recording of the training world: a `street` scene
+
+    def suite(**spec) -> BenchmarkConfig:
+        closed = ClosedLoopSpec(methods=[], references=["straight_to_goal"], **spec)
+        point = MethodSpec(name="point", learning_curve=True, train_args=["--policy.type=act"])
+        return BenchmarkConfig(
+            name="s", synthetic=synthetic, output_dir=str(tmp_path), methods=[point], closed_loop=closed
+        )
+
+    with pytest.raises(ValueError, match=rf"seed {recorded} .*recording raw/scenes recording 2 \(street\)"):
+        run_benchmark(suite(seed=recorded - 1, episodes=4))
+    assert not (tmp_path / "raw").exists() and not (tmp_path / "data").exists()  # refused before the world
+    held_out = corpus_scene_seed(1000, 1)  # the held-out world is seeded with seed + 1000
+    with pytest.raises(
+        ValueError, match=rf"learning curve: seed {held_out} .*raw/held_out_scene recording 1"
+    ):
+        run_benchmark(suite(learning_curve_episodes=2, learning_curve_seed=held_out))
+    # A world already built: its manifest's scene seeds are refused too, naming the file.
+    manifest = tmp_path / "raw" / "held_out_scene" / "world_manifest.json"
+    manifest.parent.mkdir(parents=True)
+    manifest.write_text(json.dumps({"files": [{"file": "office_00007.bag", "scene_seed": 1005}]}))
+    with pytest.raises(
+        ValueError, match=r"seed 1005 \(of seeds 1000-1015\).*raw/held_out_scene/office_00007.bag"
+    ):
+        run_benchmark(suite())
+    assert not (tmp_path / "data").exists()

@@ -47,7 +47,9 @@ def test_benchmark_suite_parses_and_refers_only_to_its_own_methods(path):
                 assert ref in names[:k], f"{method.name} starts from {ref}, which is not trained before it"
     if cfg.closed_loop is not None:
         check_closed_loop_spec(
-            cfg.closed_loop, [m.name for m in cfg.methods if m.evaluate and m.baseline is None]
+            cfg.closed_loop,
+            [m.name for m in cfg.methods if m.evaluate and m.baseline is None],
+            cfg.closed_loop_families(),
         )
 
 

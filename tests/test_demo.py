@@ -24,12 +24,20 @@ def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     assert [r["policy"] for r in results["held_out_scene"]][0] == "autotraces-point"
     assert results["held_out_scene"][0]["horizons"]["10"]["n"] > 0
     assert "L2_ci" in results["held_out_split"][0]["horizons"]["5"]
-    # Closed loop: point, ACT and the references on the same seeded episodes of the held-out family.
-    assert "## Closed loop on `office`" in text and "| expert |" in text
+    # Closed loop: point, ACT and the references on the same seeded episodes of each trained family (1 in
+    # quick mode) and of the held-out family (2), each paired with the references.
+    assert "## Closed loop on the trained families and the held-out one" in text and "| expert |" in text
+    assert "### `corridor` (trained on)" in text and "### `office` (held out, never trained on)" in text
+    closed = saved["closed_loop"]
+    assert closed["trained_families"] == ["corridor", "plaza", "street"]
+    assert closed["held_out_families"] == ["office"]
+    assert list(closed["tasks"]) == ["corridor", "plaza", "street", "office"]
     references = {"expert", "straight_to_goal", "constant_velocity"}
-    assert set(saved["closed_loop"]) == {"autotraces-point", "act", *references}
-    assert all(r["seeds"] == [1000, 1001] for r in saved["closed_loop"].values())
-    assert (tmp_path / "closed_loop" / "autotraces-point" / "rollouts.png").stat().st_size > 5_000
+    for task, runs in closed["tasks"].items():
+        assert set(runs) == {"autotraces-point", "act", *references}
+        assert all(r["seeds"] == ([1000, 1001] if task == "office" else [1000]) for r in runs.values())
+        assert set(runs["act"]["paired"]) == references
+    assert (tmp_path / "closed_loop" / "office" / "autotraces-point" / "rollouts.png").stat().st_size > 5_000
     # A rerun resumes: every stage is found finished and the same numbers come back.
     again = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1, max_samples=6))
     assert json.loads((again.parent / "report.json").read_text())["results"] == results

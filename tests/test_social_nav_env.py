@@ -5,6 +5,7 @@ import json
 import math
 import subprocess
 import sys
+import tracemalloc
 from pathlib import Path
 
 import gymnasium as gym
@@ -275,3 +276,70 @@ def test_the_speed_benchmark_runs(tmp_path):
     assert result.returncode == 0, result.stderr[-3000:]
     speed = json.loads(out.read_text())
     assert speed["steps_per_s"] > 0 and speed["families"]["corridor"]["steps"] == 3
+
+
+def _reset_memory(episode_time_s: float) -> tuple[SocialNavEnv, int]:
+    """The environment and the bytes a reset of it leaves allocated (traced by tracemalloc)."""
+    env = SocialNavEnv("plaza", episode_time_s=episode_time_s)
+    tracemalloc.start()
+    try:
+        env.reset(seed=3)
+        allocated, _ = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    return env, allocated
+
+
+def test_episode_buffers_grow_with_the_episode_not_with_its_time_limit():
+    """An hour's limit (72 001 world steps) costs a reset what two minutes cost: the log grows by chunks."""
+    short, short_bytes = _reset_memory(120.0)
+    hour, hour_bytes = _reset_memory(3600.0)
+    logs = (hour._robot, hour._people, hour._clearance)
+    assert sum(log.allocated_bytes for log in logs) < 200_000  # was 72 001 rows of every buffer (12.7 MB)
+    assert hour_bytes - short_bytes < 1_000_000
+    # The log grows past its first chunk and holds every world step.
+    env = SocialNavEnv("corridor", episode_time_s=3600.0)
+    env.reset(options={"scene": _corridor()})
+    for _ in range(60):  # 60 steps of 20 world steps: past the first chunk of 1024 rows
+        env.step(np.zeros(3, np.float32))
+    log = env.episode_log()
+    assert log.robot.shape == (60 * 20 + 1, 3) and log.obstacle_clearance.shape == (60 * 20 + 1,)
+    assert env._robot.allocated_bytes == 2048 * 3 * 8
+    np.testing.assert_array_equal(log.robot[-1], env._pose)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "says"),
+    [
+        ("episode_time_s", 1e9, r"episode_time_s must be a number in \(0, 3600\], got 1000000000\.0"),
+        ("episode_time_s", 1e6, r"episode_time_s must be a number in \(0, 3600\]"),
+        ("episode_time_s", 0.0, r"episode_time_s must be a number in \(0, 3600\], got 0\.0"),
+        ("episode_time_s", -5.0, r"episode_time_s must be a number in \(0, 3600\]"),
+        ("episode_time_s", float("nan"), r"episode_time_s must be a number in \(0, 3600\], got nan"),
+        ("episode_time_s", float("inf"), r"episode_time_s must be a number in \(0, 3600\], got inf"),
+        ("image_width", 100_000, r"image_width must be a whole number in \[8, 4096\], got 100000"),
+        ("image_height", 0, r"image_height must be a whole number in \[8, 4096\], got 0"),
+        ("history_length", 10_000, r"history_length must be a whole number in \[1, 64\]"),
+        ("fps", 0, r"fps must be a whole number in \[1, 20\], got 0"),
+        ("route_speed_mps", 0.0, r"route_speed_mps must be a number in \(0, 10\]"),
+    ],
+)
+def test_sizing_settings_out_of_range_are_refused_naming_the_field(field, value, says):
+    with pytest.raises(ValueError, match="--env." + says):
+        EnvConfig.get_choice_class("autotraces_social_nav")(**{field: value})
+    kwargs = {"image_size": (160, 120)}
+    if field in ("image_width", "image_height"):
+        kwargs["image_size"] = (value, 120) if field == "image_width" else (160, value)
+    else:
+        kwargs[field] = value
+    with pytest.raises(ValueError, match=f"^{says}"):
+        SocialNavEnv("office", **kwargs)
+
+
+@pytest.mark.parametrize("n_envs", [0, 10_000])
+def test_a_batch_of_environments_out_of_range_is_refused(n_envs):
+    config = EnvConfig.get_choice_class("autotraces_social_nav")()
+    with pytest.raises(
+        ValueError, match=rf"--eval\.batch_size must be a whole number in \[1, 256\], got {n_envs}"
+    ):
+        config.create_envs(n_envs)

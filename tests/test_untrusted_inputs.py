@@ -3,6 +3,7 @@
 import json
 import os
 import shutil
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -15,8 +16,11 @@ import torch
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.datasets import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy
+from safetensors.torch import save_file
 
+from lerobot_autotraces import checkpoint_files
 from lerobot_autotraces.backbones import load_backbone
+from lerobot_autotraces.checkpoint_files import CheckpointError, load_weights
 from lerobot_autotraces.finite_inputs import NonFiniteInputError
 from lerobot_autotraces.modeling_autotraces import AutoTracesPolicy
 
@@ -136,6 +140,76 @@ def test_truncated_weights_name_the_file(tiny_setup, tmp_path):
     weights.write_bytes(weights.read_bytes()[:100])
     with pytest.raises(ValueError, match=f"{weights}.*truncated"):
         AutoTracesPolicy.from_pretrained(checkpoint)
+
+
+def _safetensors(header: dict, data: bytes) -> bytes:
+    """A safetensors file made by hand: 8-byte little-endian header length, JSON header, data."""
+    text = json.dumps(header).encode()
+    return struct.pack("<Q", len(text)) + text + data
+
+
+def _f32(name: str, shape: list[int], begin: int, end: int) -> dict:
+    return {name: {"dtype": "F32", "shape": shape, "data_offsets": [begin, end]}}
+
+
+@pytest.mark.parametrize(
+    ("content", "says"),
+    [
+        # A 12 GB tensor claimed by a file of 100 bytes.
+        (
+            _safetensors(_f32("w", [3_000_000_000], 0, 12_000_000_000), bytes(16)),
+            r"claims bytes 0\.\.12000000000",
+        ),
+        # Offsets that run past the end of the file.
+        (
+            _safetensors(_f32("w", [8], 0, 32), bytes(16)),
+            r"claims bytes 0\.\.32 of the data, but the file holds 16",
+        ),
+        # A dtype and shape whose byte size disagrees with the offsets.
+        (
+            _safetensors(_f32("w", [3_000_000_000], 0, 16), bytes(16)),
+            r"\(12000000000 bytes\), but its data_offsets",
+        ),
+        (
+            _safetensors({"w": {"dtype": "Q99", "shape": [4], "data_offsets": [0, 16]}}, bytes(16)),
+            r"dtype 'Q99'",
+        ),
+        # Tensors claiming more bytes in all than the file holds (each within it).
+        (_safetensors(_f32("a", [4], 0, 16) | _f32("b", [4], 0, 16), bytes(16)), r"claim 32 bytes in all"),
+        (_safetensors(_f32("a", [2], 0, 8) | _f32("b", [2], 4, 12), bytes(16)), r"claim the same bytes"),
+        # A header longer than any safetensors file may have, or than the file itself.
+        (struct.pack("<Q", 2**62) + b"{}", r"claim a header of \d+ bytes, more than the 100000000"),
+        (struct.pack("<Q", 5000) + b"{}", r"claim a header of 5000 bytes, past the file's end"),
+        (b"\x01\x02", r"too short for a safetensors header"),
+        (struct.pack("<Q", 4) + b"[1]\n", r"header that is not a JSON object"),
+    ],
+)
+def test_weights_are_checked_against_what_they_claim_before_anything_is_read(
+    tmp_path, monkeypatch, content, says
+):
+    weights = tmp_path / "model.safetensors"
+    weights.write_bytes(content)
+    monkeypatch.setattr(
+        checkpoint_files, "load_file", _never_called
+    )  # refused before safetensors sizes anything
+    with pytest.raises(CheckpointError, match=says) as refused:
+        load_weights(weights)
+    assert str(weights) in str(refused.value) and "\n" not in str(refused.value)
+
+
+def _never_called(*args, **kwargs):
+    raise AssertionError("safetensors was asked to read a file whose header is refused")
+
+
+def test_a_truncated_or_intact_weight_file_by_its_header(tmp_path):
+    weights = tmp_path / "model.safetensors"
+    save_file(
+        {"a": torch.arange(64, dtype=torch.float32), "b": torch.ones(2, 3, dtype=torch.bfloat16)}, weights
+    )
+    assert torch.equal(load_weights(weights)["a"], torch.arange(64, dtype=torch.float32))
+    weights.write_bytes(weights.read_bytes()[:-100])  # cut inside the data
+    with pytest.raises(CheckpointError, match=r"claims bytes .* but the file holds \d+ bytes of data"):
+        load_weights(weights)
 
 
 def test_nan_state_names_frame_episode_and_key(tiny_setup):

@@ -3,7 +3,9 @@
 # world (SCAND-style bags) -> autotraces-convert (train / val / test by recording) -> geometric rationales
 # -> stage 1 -> every method through stock lerobot-train -> evaluation on the held-out split and the
 # held-out `office` family (>= 200 samples each) -> claims with paired intervals, learning curves on val
-# -> closed loop on 16 seeded `office` episodes. Sized for 2 hours on 2 cores (BENCHMARKS.md).
+# -> closed loop on every trained family and the held-out `office`, with a closed-loop learning curve of
+# `point` and ACT on validation seeds. Sized for 2 hours on 2 cores before the closed loop covered the trained
+# families and drew learning curves (BENCHMARKS.md); those add roughly 25-35 min (not yet measured).
 # Budgets (steps x batch) are stated per method. The recipe is the one chosen on validation
 # (configs/benchmark/demo_validation.yaml), at the budgets it was chosen at: stage 2 100 x 2, the text
 # baseline 40 x 2 at its own peak rate (3e-4) without the text-head boost it was worse with.
@@ -59,8 +61,9 @@ methods:
                  --save_freq=20, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
   - name: act                          # 400 steps x batch 8
+    learning_curve: true
     train_args: [--policy.type=act, --policy.pretrained_backbone_weights=null, --policy.chunk_size=20,
-                 --policy.n_action_steps=20, --steps=400, --save_freq=400, --batch_size=8, --num_workers=0,
+                 --policy.n_action_steps=20, --steps=400, --save_freq=100, --batch_size=8, --num_workers=0,
                  --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
   - name: diffusion                    # 200 steps x batch 8 (~5.5 s a step on 2 cores: 400 would take 37 min)
     train_args: [--policy.type=diffusion, --policy.horizon=24, --policy.n_action_steps=20, --policy.n_obs_steps=2,
@@ -84,8 +87,15 @@ claims:
   - {better: autotraces-point, worse: diffusion, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: constant_velocity, metric: L2, source: baseline}
   - {better: autotraces-point, worse: goal_line, metric: L2, source: baseline}
-# Closed loop: the same 16 seeded episodes of the held-out `office` family for every method and reference;
-# every policy executes 5 of its motions, then re-plans. Paired differences to autotraces-point.
-closed_loop: {task: office, episodes: 16, seed: 1000, episode_time_s: 120, batch_size: 8, n_action_steps: 5,
-              methods: [autotraces-point, llava-video-text, act, diffusion],
-              references: [expert, straight_to_goal, constant_velocity], compare_to: autotraces-point}
+# Closed loop: every family the world trains on (corridor, plaza, street: 8 seeded episodes each) and the
+# held-out `office` (16), each its own block of seeds from 1000, the same for every method and reference
+# within a family (none is a recording's scene seed: checked before training); every policy executes 5 of
+# its motions, then re-plans. Paired differences to autotraces-point, and of every method to each reference,
+# per family. Closed-loop learning curve: `point` and ACT drive 2 validation episodes (seeds 5000, 5001) of
+# each trained family at every checkpoint they save (point: 25, 50, 75, 100; ACT: 100, ..., 400), plotted
+# beside the open-loop curve in learning_curve.png.
+closed_loop: {episodes: 16, trained_episodes: 8, seed: 1000, episode_time_s: 120, batch_size: 8,
+              n_action_steps: 5, methods: [autotraces-point, llava-video-text, act, diffusion],
+              references: [expert, straight_to_goal, constant_velocity], compare_to: autotraces-point,
+              learning_curve_episodes: 2, learning_curve_seed: 5000,
+              learning_curve_methods: [autotraces-point, act]}

@@ -35,7 +35,7 @@ from tqdm import tqdm
 
 from ..camera import CameraConfig, resolve_camera
 from ..cli import command, refuse
-from ..dataset_contract import read_navigation_metadata
+from ..dataset_contract import NavigationMetadataError, read_navigation_metadata
 from ..jsonl_log import JsonlLogError
 from ..rationale import COT_STYLE
 from .backends import (
@@ -272,7 +272,7 @@ def run(cfg: AnnotateConfig) -> dict[str, Any]:
     return report
 
 
-@command("autotraces-annotate", bad_input=(JsonlLogError,))
+@command("autotraces-annotate", bad_input=(JsonlLogError, NavigationMetadataError))
 def main(cfg: AnnotateConfig) -> None:
     logger.info(pformat(asdict(cfg)))
     try:

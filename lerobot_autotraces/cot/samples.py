@@ -14,7 +14,13 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import torch
 
-from ..dataset_contract import ACTION_KEY, STATE_KEY, read_navigation_metadata
+from ..dataset_contract import (
+    ACTION_KEY,
+    NAVIGATION_METADATA,
+    STATE_KEY,
+    NavigationMetadataError,
+    read_navigation_metadata,
+)
 from ..geometry import compose_actions, split_state
 
 _COLUMNS = ("index", "episode_index", "frame_index", STATE_KEY, ACTION_KEY)
@@ -89,6 +95,11 @@ def read_samples(
     columns = _read_columns(root)
     state = torch.as_tensor(columns[STATE_KEY], dtype=torch.float64)
     history_length = int(navigation.get("history_length") or (state.shape[1] - 2) // 2)
+    if 2 * history_length + 2 != state.shape[1]:
+        raise NavigationMetadataError(
+            f"{root}: {NAVIGATION_METADATA} says history_length={history_length}, but '{STATE_KEY}' holds "
+            f"{state.shape[1]} values (2L+2); the dataset contradicts itself."
+        )
     history, goal = (part.numpy() for part in split_state(state, history_length))
     horizon = max(1, int(round(horizon_s / spacing)))
     wanted = None if episodes is None else set(episodes)

@@ -6,6 +6,10 @@
 lerobot-eval seeds episode k of a run with --seed + k, and the seed is the scene's: the same command gives
 the same episodes. The scenes are drawn directly from those seeds, so they are not the `autotraces-world`
 corpus's (whose episodes derive their seeds from (corpus seed, index)): every episode is a new scene.
+
+The settings that size memory or time have documented ranges (`ENV_SETTING_RANGES`: fps 1-20, history
+1-64, image 8-4096 pixels a side, episode_time_s in (0, 3600] s, ...; `--eval.batch_size` 1-MAX_ENVS
+environments); a value outside is refused when the config is built, naming `--env.<field>` and its range.
 """
 
 import json
@@ -23,12 +27,14 @@ from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 from lerobot_autotraces.world.export import FORMATS, MOUNT_HEIGHT_M
 from lerobot_autotraces.world.scenes import FAMILIES
 
-from .social_nav_env import SocialNavEnv
+from .social_nav_env import ENV_SETTING_RANGES, SocialNavEnv, check_env_settings
 
 logger = logging.getLogger(__name__)
 
 ENV_TYPE = "autotraces_social_nav"
 GYM_ID = "autotraces/SocialNav-v0"
+# Most environments one vector env holds (--eval.batch_size): each renders its own camera.
+MAX_ENVS = 256
 
 
 class _FreezeFinished(FreezeAfterEpisodeEnd):
@@ -58,7 +64,7 @@ class AutoTracesSocialNavEnv(EnvConfig):
     # Camera frame width and height (pixels), as in the training data.
     image_width: int = 160
     image_height: int = 120
-    # An episode is truncated after this long (s): the world's own episode limit.
+    # An episode is truncated after this long (s), in (0, 3600]: the world's own episode limit.
     episode_time_s: float = 120.0
     # The state's goal lies this far ahead (s) along the route, as the converter's goal_horizon_s ...
     goal_horizon_s: float = 30.0
@@ -89,6 +95,7 @@ class AutoTracesSocialNavEnv(EnvConfig):
         ):
             if value not in known:
                 raise ValueError(f"--env.{name}={value!r} is not one of {', '.join(known)}")
+        check_env_settings({name: getattr(self, name) for name in ENV_SETTING_RANGES}, where="--env.")
         self.features = {
             ACTION: PolicyFeature(type=FeatureType.ACTION, shape=(3,)),
             "agent_pos": PolicyFeature(type=FeatureType.STATE, shape=(2 * self.history_length + 2,)),
@@ -125,6 +132,8 @@ class AutoTracesSocialNavEnv(EnvConfig):
     ) -> dict[str, dict[int, gym.vector.VectorEnv]]:
         """One vector env of `n_envs` (--eval.batch_size) sub-envs: in this process, or with
         --eval.use_async_envs=true one process each."""
+        if isinstance(n_envs, bool) or not isinstance(n_envs, int) or not 1 <= n_envs <= MAX_ENVS:
+            raise ValueError(f"--eval.batch_size must be a whole number in [1, {MAX_ENVS}], got {n_envs!r}.")
         fns = [partial(_make_env, self.gym_kwargs)] * n_envs
         mode = gym.vector.AutoresetMode.NEXT_STEP
         if use_async_envs and n_envs > 1:

@@ -10,6 +10,10 @@ an obstacle, the walkable bounds or a person (terminated), or at the time limit 
 Observations are the contract's: {"pixels": {"front": (H, W, 3) uint8}, "agent_pos": (2L+2,) float32},
 which lerobot-eval turns into `observation.images.front` and `observation.state`. `info` carries
 `is_success`, the running `social_metrics` and, at an episode's last step, its `episode_log`.
+
+Every setting that sizes memory or time has a range (`ENV_SETTING_RANGES`), checked at construction; the
+episode log grows with the episode (`_GrowingRows`), never with its time limit, so a long limit costs
+nothing until an episode runs that long.
 """
 
 import math
@@ -34,6 +38,64 @@ from .top_down import TopDownView
 
 # The converter's default task text, which policies trained on converted data saw.
 TASK_DESCRIPTION = "Navigate to the goal."
+# (low, high) of each setting that sizes memory or time; `episode_time_s` excludes its low end (0 s).
+ENV_SETTING_RANGES: dict[str, tuple[float, float]] = {
+    "fps": (1, 20),
+    "history_length": (1, 64),
+    "image_width": (8, 4096),
+    "image_height": (8, 4096),
+    "episode_time_s": (0.0, 3600.0),
+    "goal_horizon_s": (0.0, 3600.0),
+    "route_speed_mps": (0.0, 10.0),
+}
+# Settings whose low end is excluded (an episode of 0 s has no step; a route speed of 0 puts the goal here).
+EXCLUSIVE_LOW = {"episode_time_s", "route_speed_mps"}
+# Settings that must be whole numbers.
+WHOLE_SETTINGS = {"fps", "history_length", "image_width", "image_height"}
+# World steps logged per chunk of the episode log (a 120 s episode at 20 Hz logs 2401).
+LOG_CHUNK_ROWS = 1024
+
+
+def check_env_settings(values: dict[str, Any], where: str = "") -> None:
+    """Refuse, in one line naming it and its range, the first of `values`' ENV_SETTING_RANGES settings
+    that is out of range, NaN, infinite or (for counts) not a whole number; `where` prefixes the name."""
+    for name, (low, high) in ENV_SETTING_RANGES.items():
+        if name not in values:
+            continue
+        value = values[name]
+        whole = name in WHOLE_SETTINGS
+        number = int if whole else int | float
+        opening = "(" if name in EXCLUSIVE_LOW else "["
+        above_low = value > low if name in EXCLUSIVE_LOW else value >= low
+        if isinstance(value, bool) or not isinstance(value, number) or not (above_low and value <= high):
+            kind = "a whole number" if whole else "a number"
+            raise ValueError(f"{where}{name} must be {kind} in {opening}{low:g}, {high:g}], got {value!r}.")
+
+
+class _GrowingRows:
+    """An array of rows that grows with what is appended (by chunks, so appends stay cheap), not with the
+    most it could ever hold."""
+
+    def __init__(self, row_shape: tuple[int, ...]) -> None:
+        self._data = np.zeros((0, *row_shape))
+        self.size = 0
+
+    def append(self, row: np.ndarray | float) -> None:
+        if self.size == len(self._data):
+            grown = np.zeros((max(LOG_CHUNK_ROWS, 2 * len(self._data)), *self._data.shape[1:]))
+            grown[: self.size] = self._data[: self.size]
+            self._data = grown
+        self._data[self.size] = row
+        self.size += 1
+
+    @property
+    def rows(self) -> np.ndarray:
+        """The rows appended so far (a view)."""
+        return self._data[: self.size]
+
+    @property
+    def allocated_bytes(self) -> int:
+        return self._data.nbytes
 
 
 class SocialNavEnv(gym.Env):
@@ -57,7 +119,23 @@ class SocialNavEnv(gym.Env):
     ) -> None:
         """`image_size` is (width, height); `goal_horizon_s` x `route_speed_mps` is how far ahead along the
         route the state's goal lies (the expert's 30 s at its mean speed); `raw_format` and `robot` pick
-        the camera of the recordings the policy was trained on (autotraces-world's SCAND Spot by default)."""
+        the camera of the recordings the policy was trained on (autotraces-world's SCAND Spot by default).
+        Sizing settings out of `ENV_SETTING_RANGES` are refused (ValueError naming the setting and range)."""
+        size = tuple(image_size)
+        if len(size) != 2:
+            raise ValueError(f"image_size must be (width, height), got {image_size!r}.")
+        width, height = size
+        check_env_settings(
+            {
+                "fps": fps,
+                "history_length": history_length,
+                "image_width": width,
+                "image_height": height,
+                "episode_time_s": episode_time_s,
+                "goal_horizon_s": goal_horizon_s,
+                "route_speed_mps": route_speed_mps,
+            }
+        )
         if family not in FAMILIES:
             raise ValueError(f"unknown scene family {family!r}; known: {', '.join(FAMILIES)}")
         self.settings = simulation or SimulationSettings()
@@ -105,11 +183,10 @@ class SocialNavEnv(gym.Env):
         self._crowd = Crowd(scene.pedestrians, s.crowd, seed=scene.seed)
         self._pose = np.asarray(scene.robot_start, dtype=np.float64)
         self._speed = self._turn = 0.0
-        rows = self._max_episode_steps * self._substeps + 1
-        self._robot = np.zeros((rows, 3))
-        self._people = np.zeros((rows, len(self._crowd), 2))
-        self._clearance = np.zeros(rows)
-        self._rows = 0
+        # Grown as the episode runs: a long time limit reserves nothing.
+        self._robot = _GrowingRows((3,))
+        self._people = _GrowingRows((len(self._crowd), 2))
+        self._clearance = _GrowingRows(())
         self._record()
         self._step_poses = [self._pose.copy()]
         self._subgoals: list[np.ndarray] = []
@@ -150,7 +227,7 @@ class SocialNavEnv(gym.Env):
         """The top-down view beside the camera frame scaled to its height: (240, 640, 3) by default."""
         top = self._view(
             self._pose,
-            self._robot[: self._rows, :2],
+            self._robot.rows[:, :2],
             self._crowd.positions,
             self._crowd.radii,
             self.settings.limits.radius,
@@ -187,17 +264,16 @@ class SocialNavEnv(gym.Env):
 
     def _record(self) -> None:
         """Log the current world step: robot pose, people, clearance from obstacles."""
-        row = self._rows
-        self._robot[row] = self._pose
-        self._people[row] = self._crowd.positions
+        self._robot.append(self._pose)
+        self._people.append(self._crowd.positions)
         clearance = self._scene.obstacle_field.clearance(self._pose[None, :2])[0]
-        self._clearance[row] = clearance - self.settings.limits.radius
-        self._rows += 1
+        self._clearance.append(clearance - self.settings.limits.radius)
 
     def _collided(self) -> bool:
-        row, radius = self._rows - 1, self.settings.limits.radius
-        gap = person_gaps(self._robot[row, :2], self._people[row], self._crowd.radii, radius)
-        return bool(self._clearance[row] < 0 or gap < 0)
+        radius = self.settings.limits.radius
+        robot, people = self._robot.rows[-1], self._people.rows[-1]
+        gap = person_gaps(robot[:2], people, self._crowd.radii, radius)
+        return bool(self._clearance.rows[-1] < 0 or gap < 0)
 
     def _observe(self) -> dict[str, Any]:
         subgoal = self._route.subgoal(self._pose[:2])
@@ -207,8 +283,7 @@ class SocialNavEnv(gym.Env):
         return {"pixels": {"front": self._frame}, "agent_pos": state}
 
     def _log(self, copy: bool) -> EpisodeLog:
-        rows = self._rows
-        take = (lambda a: a[:rows].copy()) if copy else (lambda a: a[:rows])
+        take = (lambda a: a.rows.copy()) if copy else (lambda a: a.rows)
         return EpisodeLog(
             scene=self._scene,
             dt_s=self.settings.dt_s,

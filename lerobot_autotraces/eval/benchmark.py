@@ -5,9 +5,11 @@ and the plots per test set.
     autotraces-benchmark --config_path=configs/benchmark/NAME.yaml
 
 A suite may build its own data from the synthetic world (`synthetic:`), run its methods in closed loop
-(`closed_loop:`, seeded episodes of the social-navigation environment), chain trainings
-(`{checkpoint:NAME}` in train_args names an earlier method's last checkpoint), keep a method as a
-training stage only (`evaluate: false`) and draw validation learning curves (`learning_curve: true`).
+(`closed_loop:`, seeded episodes of the social-navigation environment on every trained family and the
+held-out one, on seeds no recording was made with), chain trainings (`{checkpoint:NAME}` in train_args
+names an earlier method's last checkpoint), keep a method as a training stage only (`evaluate: false`)
+and draw validation learning curves (`learning_curve: true`; open loop, and closed loop on validation
+seeds with `closed_loop.learning_curve_episodes`).
 Finished trainings (a `last` checkpoint at the configured step) and complete evaluations are skipped on
 rerun; an interrupted training resumes from its last checkpoint, so a suite resumes where it stopped.
 Names become folder names, so the suite's, its methods' and its test sets' must be names (letters, digits,
@@ -29,14 +31,27 @@ from ..camera import CameraModel
 from ..cli import command
 from ..dataset_contract import read_navigation_metadata
 from .claims import ClaimSpec, check_claim, check_claims, claims_table
-from .closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec, run_closed_loop
+from .closed_loop_suite import (
+    ClosedLoopSpec,
+    Families,
+    check_closed_loop_spec,
+    check_seeds_disjoint,
+    closed_loop_families,
+    closed_loop_learning_curve,
+    run_closed_loop,
+)
 from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
 from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
 from .report import write_tables
-from .synthetic_data import SyntheticDataSpec, prepare_synthetic_data
-from .training_runs import resolve_checkpoint_refs, run_files, saved_checkpoints, train_method
+from .synthetic_data import (
+    SyntheticDataSpec,
+    planned_scene_seeds,
+    prepare_synthetic_data,
+    recorded_scene_seeds,
+)
+from .training_runs import resolve_checkpoint_refs, run_files, samples_seen, saved_checkpoints, train_method
 
 logger = logging.getLogger(__name__)
 
@@ -109,6 +124,21 @@ class BenchmarkConfig:
     # Also drive seeded episodes of the social-navigation environment with the methods and references.
     closed_loop: ClosedLoopSpec | None = None
 
+    def closed_loop_families(self) -> Families | None:
+        """The families the closed-loop section runs (None without one)."""
+        if self.closed_loop is None:
+            return None
+        return closed_loop_families(self.closed_loop, self.synthetic)
+
+    def closed_loop_curve_methods(self) -> list[str]:
+        """Methods that drive closed-loop learning-curve episodes at every saved checkpoint."""
+        spec = self.closed_loop
+        if spec is None or not spec.learning_curve_episodes:
+            return []
+        if spec.learning_curve_methods is not None:
+            return list(spec.learning_curve_methods)
+        return [m.name for m in self.methods if m.learning_curve]
+
 
 def use_synthetic_data(cfg: BenchmarkConfig) -> None:
     """Build the suite's synthetic data and point its train, validation and test sets at it."""
@@ -144,6 +174,10 @@ def _closed_loop_root(cfg: BenchmarkConfig) -> Path:
     return Path(cfg.output_dir) / "closed_loop"
 
 
+def _closed_loop_curve_root(cfg: BenchmarkConfig, method: str) -> Path:
+    return _curves_root(cfg) / method / "closed_loop"
+
+
 def _trained(method: MethodSpec) -> bool:
     return not (method.baseline or method.checkpoint)
 
@@ -165,8 +199,7 @@ def check_suite(cfg: BenchmarkConfig) -> None:
     evaluated = [m.name for m in cfg.methods if m.evaluate]
     check_claims(cfg.claims, evaluated)
     if cfg.closed_loop is not None:
-        trained = [m.name for m in cfg.methods if m.evaluate and m.baseline is None]
-        check_closed_loop_spec(cfg.closed_loop, trained)
+        _check_closed_loop(cfg)
     for method in cfg.methods:
         if _trained(method):
             for path in run_files(_runs_root(cfg) / method.name):
@@ -178,8 +211,37 @@ def check_suite(cfg: BenchmarkConfig) -> None:
                 check_owned(_eval_root(cfg) / test.name / method.name, _eval_root(cfg))
     if cfg.closed_loop is not None:
         runs = evaluated if cfg.closed_loop.methods is None else cfg.closed_loop.methods
-        for name in [*runs, *cfg.closed_loop.references]:
-            check_owned(_closed_loop_root(cfg) / name, _closed_loop_root(cfg))
+        for task in cfg.closed_loop_families().tasks:
+            for name in [*runs, *cfg.closed_loop.references]:
+                check_owned(_closed_loop_root(cfg) / task / name, _closed_loop_root(cfg))
+        for name in cfg.closed_loop_curve_methods():
+            check_owned(_closed_loop_curve_root(cfg, name), _curves_root(cfg))
+
+
+def _check_closed_loop(cfg: BenchmarkConfig) -> None:
+    """The closed-loop section's families, methods and references, its learning-curve methods, and its
+    seeds against every recording of the suite's synthetic world (those it will generate and, once built,
+    those its manifests list)."""
+    spec = cfg.closed_loop
+    families = cfg.closed_loop_families()
+    trained = [m.name for m in cfg.methods if m.evaluate and m.baseline is None]
+    check_closed_loop_spec(spec, trained, families)
+    curves = {m.name for m in cfg.methods if m.learning_curve and _trained(m)}
+    if spec.learning_curve_episodes:
+        chosen = cfg.closed_loop_curve_methods()
+        if not chosen:
+            raise ValueError(
+                f"closed_loop.learning_curve_episodes={spec.learning_curve_episodes} but no method has "
+                "`learning_curve: true`: give one, or set learning_curve_episodes: 0."
+            )
+        if unknown := sorted(set(chosen) - curves):
+            raise ValueError(
+                f"closed_loop.learning_curve_methods {unknown} are not trained methods with "
+                f"`learning_curve: true` (those: {sorted(curves)})."
+            )
+    if cfg.synthetic is not None:
+        recordings = {**planned_scene_seeds(cfg.synthetic), **recorded_scene_seeds(Path(cfg.output_dir))}
+        check_seeds_disjoint(spec, families, recordings)
 
 
 def _finished_evaluation(out: Path, horizons: list[int], overrides: dict | None = None) -> dict | None:
@@ -290,8 +352,31 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
             root=_curves_root(cfg),
         )
         row = metrics["horizons"][str(cfg.learning_curve_horizon)]
-        points.append({"step": step, "L2": row["L2"], "L2_ci": row.get("L2_ci"), "IEAcc": row["IEAcc"]})
+        points.append(
+            {
+                "step": step,
+                "samples": samples_seen(step, checkpoint),
+                "L2": row["L2"],
+                "L2_ci": row.get("L2_ci"),
+                "IEAcc": row["IEAcc"],
+            }
+        )
     return points
+
+
+def closed_loop_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> list[dict]:
+    """Closed-loop success on the validation seeds of the learning-curve families at every checkpoint the
+    run saved (the checkpoints of the open-loop learning curve)."""
+    checkpoints = [(step, path, samples_seen(step, path)) for step, path in saved_checkpoints(run_dir)]
+    return closed_loop_learning_curve(
+        cfg.closed_loop,
+        method.name,
+        checkpoints,
+        cfg.closed_loop_families(),
+        _closed_loop_curve_root(cfg, method.name),
+        cfg,
+        method.eval_policy_overrides,
+    )
 
 
 def _train_all(cfg: BenchmarkConfig) -> dict[str, Path | None]:
@@ -357,8 +442,19 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
     curves = {
         m.name: learning_curve(m, _runs_root(cfg) / m.name, cfg) for m in cfg.methods if m.learning_curve
     }
-    if curves:
-        plot_learning_curves(curves, cfg.learning_curve_horizon, Path(cfg.output_dir) / "learning_curve.png")
+    closed_curves = {
+        m.name: closed_loop_curve(m, _runs_root(cfg) / m.name, cfg)
+        for m in cfg.methods
+        if m.name in cfg.closed_loop_curve_methods()
+    }
+    if curves or closed_curves:
+        plot_learning_curves(
+            curves,
+            cfg.learning_curve_horizon,
+            Path(cfg.output_dir) / "learning_curve.png",
+            closed_loop=closed_curves,
+            closed_loop_tasks=cfg.closed_loop_families().curve_tasks if closed_curves else None,
+        )
     per_method = [evaluate_method(m, checkpoints[m.name], cfg.test_datasets, cfg) for m in evaluated]
     results: dict[str, list[dict]] = {}
     claims: dict[str, list[dict]] = {}
@@ -366,9 +462,12 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         results[test.name] = [rows[t] for rows in per_method]
         claims[test.name] = _write_test_report(test, results[test.name], evaluated, cfg)
     summary = {"results": results, "claims": claims, "learning_curves": curves}
+    if closed_curves:
+        summary["closed_loop_learning_curves"] = closed_curves
     if cfg.closed_loop is not None:
         trained = {m.name: checkpoints[m.name] for m in evaluated}
-        closed = run_closed_loop(cfg.closed_loop, trained, _closed_loop_root(cfg), cfg)
+        families = cfg.closed_loop_families()
+        closed = run_closed_loop(cfg.closed_loop, trained, _closed_loop_root(cfg), cfg, families)
         summary["closed_loop"] = closed
     (Path(cfg.output_dir) / "benchmark.json").write_text(json.dumps(summary, indent=2))
     return results

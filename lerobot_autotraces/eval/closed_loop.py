@@ -2,17 +2,21 @@
 
     autotraces-eval --closed_loop=true --policy.path=CKPT --task=office --episodes=20 --output_dir=OUT
     autotraces-eval --closed_loop=true --baseline=expert --task=office --episodes=20 --output_dir=OUT
+    autotraces-eval --closed_loop=true --policy.path=CKPT --tasks=corridor,plaza,office --output_dir=OUT
 
 Episode k runs the scene of seed `seed + k` (the same seeds for every method, so methods are compared
 episode by episode). Each finished episode is appended to OUT/episodes.jsonl as it ends (a rerun with the
 same settings runs only the missing seeds; every row is checked, see `jsonl_log`); OUT/metrics.json,
 written last and atomically, holds every social-navigation metric's mean with a 95 % bootstrap interval
-over episodes.
+over episodes. With `--tasks`, each family runs its own block of those seeds into OUT/<task>/ (as one
+`--task` run writes OUT; `--compare_to=OTHER` pairs with OTHER/<task>), then OUT/summary.json and
+OUT/summary.md hold every family's metrics side by side.
 """
 
 import json
 import logging
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -21,6 +25,7 @@ from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
 from ..jsonl_log import JsonlLogError, missing_fields, read_log
+from ..world.scenes import FAMILIES
 from .closed_loop_drivers import REFERENCES, Driver, PolicyDriver, ReferenceDriver
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
 from .owned_paths import remove_owned
@@ -32,6 +37,10 @@ EPISODES_FILE = "episodes.jsonl"
 # Top-down picture of each episode run (seed_<seed>.npz), from which rollouts.png is drawn.
 ROLLOUTS_DIR = "rollouts"
 METRICS_FILE = "metrics.json"
+# What `--tasks` writes beside OUT/<task>/: every family's metrics side by side.
+SUMMARY_FILE = "summary.json"
+# The scene family of a run that names none.
+DEFAULT_TASK = "office"
 # Reported metrics, each with whether higher is better (for paired comparisons).
 HIGHER_IS_BETTER = {
     "success": True,
@@ -48,6 +57,37 @@ HIGHER_IS_BETTER = {
     "path_irregularity_rad_per_m": False,
     "mean_jerk_mps3": False,
 }
+
+
+# Columns of the closed-loop tables: metric, and how it reads.
+TABLE_METRICS = (
+    ("success", "success"),
+    ("collision_person", "hit person"),
+    ("collision_obstacle", "hit obstacle"),
+    ("timeout", "timeout"),
+    ("spl", "SPL"),
+    ("min_person_distance_m", "min gap (m)"),
+    ("personal_space_share", "< 1.2 m"),
+    ("path_irregularity_rad_per_m", "irregularity (rad/m)"),
+)
+
+
+def task_list(value: str | list[str] | None, where: str = "--tasks") -> list[str]:
+    """Scene families from a list or a comma-separated string, each known and named once."""
+    if value is None:
+        return []
+    names = (
+        [t.strip() for t in value.split(",")] if isinstance(value, str) else [str(t).strip() for t in value]
+    )
+    if not names or any(not name for name in names):
+        raise EvalError(f"{where}={value!r}: name scene families, e.g. corridor,plaza,street,office.")
+    unknown = [name for name in names if name not in FAMILIES]
+    if unknown:
+        raise EvalError(f"{where}: unknown scene families {unknown}; choose from {list(FAMILIES)}.")
+    twice = sorted({name for name in names if names.count(name) > 1})
+    if twice:
+        raise EvalError(f"{where}: {twice} named more than once.")
+    return names
 
 
 def _settings(cfg) -> dict:
@@ -204,7 +244,11 @@ def _table(name: str, summary: dict) -> str:
 
 def evaluate_closed_loop(cfg) -> dict:
     """Run `cfg.episodes` seeded episodes of `cfg.task` with one method; write and return its metrics."""
+    if cfg.tasks is not None:
+        raise EvalError("several --tasks run through evaluate_closed_loop_tasks, one --task here.")
     check_counts(cfg.episodes, cfg.batch_size)
+    cfg = replace(cfg, task=cfg.task or DEFAULT_TASK)
+    task_list([cfg.task], "--task")
     out = Path(cfg.output_dir)
     settings = _settings(cfg)
     rows = read_episodes(out / EPISODES_FILE, settings)  # refused here, before anything runs or is removed
@@ -257,3 +301,88 @@ def evaluate_closed_loop(cfg) -> dict:
     tmp.replace(out / METRICS_FILE)
     logger.info("Wrote %s", out / METRICS_FILE)
     return result
+
+
+def _task_config(cfg, task: str):
+    """The one-family run of `task` within a `--tasks` run: OUT/<task>, paired with OTHER/<task>."""
+    return replace(
+        cfg,
+        task=task,
+        tasks=None,
+        output_dir=str(Path(cfg.output_dir) / task),
+        compare_to=str(Path(cfg.compare_to) / task) if cfg.compare_to else None,
+    )
+
+
+def summary_table(results: dict[str, dict], label: str = "task") -> str:
+    """Markdown: one row per run (family or method) with the closed-loop table's metrics and intervals."""
+    header = f"| {label} | episodes | s / step | " + " | ".join(name for _, name in TABLE_METRICS) + " |"
+    lines = [header, "|" + "---|" * (len(TABLE_METRICS) + 3)]
+    for name, result in results.items():
+        cells = [cell(result["metrics"][metric]) for metric, _ in TABLE_METRICS]
+        lines.append(
+            f"| {name} | {result['episodes']} | {result['policy_s_per_step']:.3f} | "
+            + " | ".join(cells)
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def cell(row: dict) -> str:
+    """A metric's mean with its 95 % interval, or a dash when no episode has a value."""
+    if row["mean"] is None:
+        return "—"
+    ci = "" if row["ci"] is None else f" [{row['ci'][0]:.2f}, {row['ci'][1]:.2f}]"
+    return f"{row['mean']:.2f}{ci}"
+
+
+def evaluate_closed_loop_tasks(cfg) -> dict:
+    """`--tasks`: one block of `cfg.episodes` seeded episodes per scene family into OUT/<task>/, then
+    OUT/summary.json and OUT/summary.md with every family's metrics. Every family's folder (and its
+    `--compare_to` counterpart) is checked before the first episode runs."""
+    if cfg.task is not None:
+        raise EvalError(f"give --task={cfg.task} or --tasks={cfg.tasks}, not both.")
+    tasks = task_list(cfg.tasks)
+    check_counts(cfg.episodes, cfg.batch_size)
+    for task in tasks:  # refused here, before any family runs
+        sub = _task_config(cfg, task)
+        settings = _settings(sub)
+        read_episodes(Path(sub.output_dir) / EPISODES_FILE, settings, repair=False)
+        if sub.compare_to:
+            read_other(Path(sub.compare_to), settings)
+    out = Path(cfg.output_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    remove_owned(out / SUMMARY_FILE, out)
+    results = {task: evaluate_closed_loop(_task_config(cfg, task)) for task in tasks}
+    method = next(iter(results.values()))["method"]
+    summary = {"method": method, "closed_loop": True, "tasks": tasks, "results": results}
+    (out / "summary.md").write_text(
+        f"# `{method}` in closed loop on {', '.join(f'`{t}`' for t in tasks)}\n\n"
+        f"Each family's own {cfg.episodes} seeded episodes (seeds {cfg.seed}-{cfg.seed + cfg.episodes - 1}, "
+        f"{cfg.episode_time_s:g} s limit); means with 95 % bootstrap intervals over episodes; each family's "
+        "files in its own folder.\n\n" + summary_table(results)
+    )
+    tmp = out / (SUMMARY_FILE + ".tmp")
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(out / SUMMARY_FILE)
+    logger.info("Wrote %s", out / SUMMARY_FILE)
+    return summary
+
+
+def read_runs(run_dir: Path) -> dict[int, dict]:
+    """A finished closed-loop folder's episodes by seed (read, never rewritten)."""
+    rows = read_episodes(
+        run_dir / EPISODES_FILE, None, fix=f"rerun the evaluation in {run_dir}", repair=False
+    )
+    return {row["seed"]: row for row in rows}
+
+
+def pair(run_dir: Path, other_dir: Path, bootstrap: Bootstrap | None) -> dict:
+    """Paired differences (run - other) per metric over the seeds both folders ran, for runs of the same
+    family and time limit (checked)."""
+    rows = sorted(read_runs(run_dir).values(), key=lambda row: row["seed"])
+    if not rows:
+        raise EvalError(f"{run_dir} holds no episode to pair.")
+    other = read_other(other_dir, rows[0]["settings"])
+    name = json.loads((run_dir / METRICS_FILE).read_text())["method"]
+    return compare(rows, name, other_dir, other, bootstrap)

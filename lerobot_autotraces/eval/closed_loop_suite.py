@@ -1,34 +1,42 @@
 """The closed-loop section of a benchmark suite: every method and reference drives the same seeded episodes
-of one scene family, and each is compared with the suite's reference method episode by episode."""
+of each scene family (those the suite trained on and the held-out one), each method is paired with the
+references (and the suite's `compare_to`) episode by episode within a family, and the methods that draw
+learning curves also drive a few validation episodes at every saved checkpoint."""
 
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from .closed_loop import check_counts, evaluate_closed_loop
+from .closed_loop import (
+    DEFAULT_TASK,
+    TABLE_METRICS,
+    cell,
+    check_counts,
+    evaluate_closed_loop,
+    pair,
+    read_runs,
+    summarize,
+    task_list,
+)
 from .closed_loop_drivers import REFERENCES
 from .evaluate import EvalConfig, PolicyRef
 
-# Columns of the closed-loop table: metric, and how it reads.
-TABLE_METRICS = (
-    ("success", "success"),
-    ("collision_person", "hit person"),
-    ("collision_obstacle", "hit obstacle"),
-    ("timeout", "timeout"),
-    ("spl", "SPL"),
-    ("min_person_distance_m", "min gap (m)"),
-    ("personal_space_share", "< 1.2 m"),
-    ("path_irregularity_rad_per_m", "irregularity (rad/m)"),
-)
-# Paired differences reported against the reference method.
+# Paired differences reported against the compared method and the references.
 COMPARED_METRICS = ("success", "collision", "spl")
+REPORT_FILE = "closed_loop.md"
 
 
 @dataclass
 class ClosedLoopSpec:
-    # Scene family of the episodes (a held-out family tests generalisation).
-    task: str = "office"
-    # Episodes per method, seeds seed, seed + 1, ... (the same for every method).
+    # Scene families, each its own block of the same seeds (a list, or `corridor,plaza,street,office`).
+    # None: every family the suite's synthetic world trains on plus its held-out one; `office` without
+    # a `synthetic:` section.
+    tasks: list[str] | str | None = None
+    # The older single-family form: `task: office` is `tasks: [office]` (give one of the two).
+    task: str | None = None
+    # Episodes per family, seeds seed, seed + 1, ... (the same for every method).
     episodes: int = 16
+    # Episodes of each family the suite trained on, if not `episodes` (held-out families run `episodes`).
+    trained_episodes: int | None = None
     # Seed of the first episode.
     seed: int = 1000
     # An episode is truncated after this long (s).
@@ -41,14 +49,106 @@ class ClosedLoopSpec:
     references: list[str] = field(default_factory=lambda: ["expert", "straight_to_goal", "constant_velocity"])
     # The suite's methods to run (None = every evaluated method with a checkpoint; [] = references only).
     methods: list[str] | None = None
-    # Method every other is compared with (paired over episodes); None = the first run.
+    # Method every other is compared with (paired over episodes); None = the first run. Every method is
+    # also paired with each reference.
     compare_to: str | None = None
+    # Closed-loop learning curve: episodes per family at every checkpoint a `learning_curve: true` method
+    # saved (0 = none), on validation seeds learning_curve_seed, + 1, ... (never the reported ones).
+    learning_curve_episodes: int = 0
+    # Seed of the first learning-curve episode.
+    learning_curve_seed: int = 5000
+    # Families of the learning curve (None: those the suite's synthetic world trains on, else `tasks`).
+    learning_curve_tasks: list[str] | str | None = None
+    # Methods with a closed-loop learning curve (None: every method with `learning_curve: true`).
+    learning_curve_methods: list[str] | None = None
 
 
-def check_closed_loop_spec(spec: ClosedLoopSpec, trained: list[str]) -> None:
-    """Refuse, before any training, a closed-loop section that names what the suite does not train, or
-    runs no episode."""
+@dataclass(frozen=True)
+class Families:
+    """The families a closed-loop section runs, and what the suite's training data says about them."""
+
+    # Families of the reported episodes, in order.
+    tasks: list[str]
+    # Families the suite's synthetic world trains on ([] without one: not known).
+    trained: list[str]
+    # The synthetic world's held-out family ([] without one).
+    held_out: list[str]
+    # Families of the closed-loop learning curve.
+    curve_tasks: list[str]
+
+    def kind(self, task: str) -> str:
+        if task in self.trained:
+            return "trained on"
+        if self.trained or self.held_out:
+            return "held out, never trained on"
+        return "training families not known"
+
+
+def closed_loop_families(spec: ClosedLoopSpec, synthetic=None) -> Families:
+    """The families `spec` runs, given the suite's `synthetic:` section (None when it has none)."""
+    if spec.task is not None and spec.tasks is not None:
+        raise ValueError(
+            f"closed_loop.task={spec.task!r} and closed_loop.tasks={spec.tasks!r}: give one (tasks: a list)."
+        )
+    named = task_list(spec.tasks if spec.task is None else [spec.task], "closed_loop.tasks")
+    trained = task_list(synthetic.families, "synthetic.families") if synthetic else []
+    held_out = [synthetic.held_out_family] if synthetic and synthetic.held_out_family not in trained else []
+    tasks = named or [*trained, *held_out] or [DEFAULT_TASK]
+    curve = task_list(spec.learning_curve_tasks, "closed_loop.learning_curve_tasks") or trained or tasks
+    return Families(tasks=tasks, trained=trained, held_out=held_out, curve_tasks=curve)
+
+
+def episodes_of(spec: ClosedLoopSpec, families: Families, task: str) -> int:
+    """Episodes of `task`: `trained_episodes` for a trained family when given, else `episodes`."""
+    if task in families.trained and spec.trained_episodes is not None:
+        return spec.trained_episodes
+    return spec.episodes
+
+
+def seed_ranges(spec: ClosedLoopSpec, families: Families) -> list[tuple[str, int, int]]:
+    """(what, first seed, count) of every block of seeds the section runs."""
+    ranges = [
+        (f"closed_loop on {task}", spec.seed, episodes_of(spec, families, task)) for task in families.tasks
+    ]
+    if spec.learning_curve_episodes:
+        ranges.append(("closed_loop learning curve", spec.learning_curve_seed, spec.learning_curve_episodes))
+    return ranges
+
+
+def check_seeds_disjoint(spec: ClosedLoopSpec, families: Families, recordings: dict[int, str]) -> None:
+    """Refuse a closed-loop seed that is the scene seed of one of the suite's recordings (a closed-loop
+    episode's scene is seeded by its seed directly, so it would replay a scene the policies learned from or
+    were validated on)."""
+    for what, start, count in seed_ranges(spec, families):
+        for seed in sorted(s for s in recordings if start <= s < start + count):
+            raise ValueError(
+                f"{what}: seed {seed} (of seeds {start}-{start + count - 1}) is the scene seed of the "
+                f"recording {recordings[seed]}: closed-loop episodes must be scenes no recording was made "
+                "in; move closed_loop.seed (or learning_curve_seed) past it."
+            )
+
+
+def check_closed_loop_spec(
+    spec: ClosedLoopSpec, trained: list[str], families: Families | None = None
+) -> None:
+    """Refuse, before any training, a closed-loop section that names what the suite does not train, an
+    unknown family, or runs no episode, or whose learning-curve seeds are reported ones too."""
+    families = families or closed_loop_families(spec)
     check_counts(spec.episodes, spec.batch_size, where="closed_loop.")
+    for key, least in (("trained_episodes", 1), ("learning_curve_episodes", 0)):
+        value = getattr(spec, key)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < least):
+            raise ValueError(f"closed_loop.{key}={value!r}: give a whole number of at least {least}.")
+    episodes = spec.learning_curve_episodes
+    if episodes:
+        reported = max(episodes_of(spec, families, task) for task in families.tasks)
+        start, end = spec.learning_curve_seed, spec.learning_curve_seed + episodes
+        if start < spec.seed + reported and spec.seed < end:
+            raise ValueError(
+                f"closed_loop.learning_curve_seed={start} ({episodes} episodes) overlaps the reported "
+                f"seeds {spec.seed}-{spec.seed + reported - 1}: the learning curve runs validation seeds of "
+                "its own."
+            )
     unknown = sorted(set(spec.methods or []) - set(trained))
     if unknown:
         raise ValueError(
@@ -64,8 +164,27 @@ def check_closed_loop_spec(spec: ClosedLoopSpec, trained: list[str]) -> None:
         raise ValueError(f"closed_loop.compare_to={spec.compare_to!r} is not one of the runs {runs}.")
 
 
-def run_closed_loop(spec: ClosedLoopSpec, checkpoints: dict[str, Path | None], out: Path, cfg) -> dict:
-    """Run each method's episodes (resumable), then the paired comparisons; write OUT/closed_loop.md."""
+def _eval_config(spec: ClosedLoopSpec, cfg, **settings) -> EvalConfig:
+    return EvalConfig(
+        closed_loop=True,
+        episode_time_s=spec.episode_time_s,
+        batch_size=spec.batch_size,
+        device=cfg.device,
+        trust_remote_code=cfg.trust_remote_code,
+        **settings,
+    )
+
+
+def run_closed_loop(
+    spec: ClosedLoopSpec,
+    checkpoints: dict[str, Path | None],
+    out: Path,
+    cfg,
+    families: Families | None = None,
+) -> dict:
+    """Run each family's episodes with every method and reference (resumable) into OUT/<family>/<method>,
+    pair each method with `compare_to` and each reference, and write OUT/closed_loop.md."""
+    families = families or closed_loop_families(spec)
     if spec.methods is None:
         names = [name for name, path in checkpoints.items() if path is not None]
     else:
@@ -76,67 +195,162 @@ def run_closed_loop(spec: ClosedLoopSpec, checkpoints: dict[str, Path | None], o
         raise ValueError("closed_loop runs nothing: name methods or references.")
     reference = spec.compare_to or next(iter(drivers))
     overrides = {m.name: m.eval_policy_overrides for m in cfg.methods}
-    results = {}
-    for name in [reference, *[n for n in drivers if n != reference]]:
-        path, baseline = drivers[name]
-        eval_cfg = EvalConfig(
-            policy=PolicyRef(path=path),
-            baseline=baseline,
-            closed_loop=True,
-            task=spec.task,
-            episodes=spec.episodes,
-            seed=spec.seed,
-            episode_time_s=spec.episode_time_s,
-            batch_size=spec.batch_size,
-            n_action_steps=spec.n_action_steps if path else None,
-            policy_overrides=dict(overrides.get(name, {})) if path else {},
-            output_dir=str(out / name),
-            name=name,
-            device=cfg.device,
-            trust_remote_code=cfg.trust_remote_code,
-            compare_to=None if name == reference else str(out / reference),
+    bootstrap = EvalConfig().bootstrap
+    by_task = {}
+    for task in families.tasks:
+        results = {}
+        for name in [reference, *[n for n in drivers if n != reference]]:
+            path, baseline = drivers[name]
+            eval_cfg = _eval_config(
+                spec,
+                cfg,
+                policy=PolicyRef(path=path),
+                baseline=baseline,
+                task=task,
+                episodes=episodes_of(spec, families, task),
+                seed=spec.seed,
+                n_action_steps=spec.n_action_steps if path else None,
+                policy_overrides=dict(overrides.get(name, {})) if path else {},
+                output_dir=str(out / task / name),
+                name=name,
+                compare_to=None if name == reference else str(out / task / reference),
+            )
+            results[name] = evaluate_closed_loop(eval_cfg)
+        for name in names:  # each method against every reference, over the same episodes
+            results[name]["paired"] = {
+                other: pair(out / task / name, out / task / other, bootstrap) for other in spec.references
+            }
+        by_task[task] = results
+    summary = {"trained_families": families.trained, "held_out_families": families.held_out, "tasks": by_task}
+    (out / REPORT_FILE).write_text(closed_loop_report(by_task, reference, spec, families, names))
+    return summary
+
+
+def _paired_cells(paired: dict) -> list[str]:
+    cells = []
+    for metric in COMPARED_METRICS:
+        d = paired[metric]
+        ci = d["difference_ci"]
+        interval = "" if ci is None else f" [{ci[0]:+.2f}, {ci[1]:+.2f}]"
+        cells.append(f"{d['difference']:+.2f}{interval}: {d['verdict']}")
+    return cells
+
+
+def _seeds(start: int, count: int) -> str:
+    if count == 1:
+        return f"1 episode, seed {start}"
+    return f"{count} episodes, seeds {start}-{start + count - 1}"
+
+
+def closed_loop_report(
+    by_task: dict[str, dict[str, dict]],
+    reference: str,
+    spec: ClosedLoopSpec,
+    families: Families,
+    methods: list[str] | None = None,
+) -> str:
+    """Markdown: which families were trained on and which are held out, then per family each run's metrics
+    with 95 % intervals, its paired differences to `reference` and each method's to the references."""
+    methods = [] if methods is None else methods
+    named = lambda tasks: ", ".join(f"`{t}`" for t in tasks) or "none"  # noqa: E731
+    if families.trained or families.held_out:
+        origin = (
+            f"Trained on (the suite's synthetic world): {named(families.trained)}; held out, never trained "
+            f"on: {named([t for t in families.tasks if t not in families.trained])}."
         )
-        results[name] = evaluate_closed_loop(eval_cfg)
-    (out / "closed_loop.md").write_text(closed_loop_report(results, reference, spec))
-    return results
-
-
-def _cell(row: dict) -> str:
-    if row["mean"] is None:
-        return "—"
-    ci = "" if row["ci"] is None else f" [{row['ci'][0]:.2f}, {row['ci'][1]:.2f}]"
-    return f"{row['mean']:.2f}{ci}"
-
-
-def closed_loop_report(results: dict[str, dict], reference: str, spec: ClosedLoopSpec) -> str:
-    """Markdown: each method's metrics with 95 % intervals, then its paired differences to `reference`."""
-    header = "| method | s / step | " + " | ".join(label for _, label in TABLE_METRICS) + " |"
+    else:
+        origin = (
+            "The suite's training data is not its own synthetic world: which families it covers is not known."
+        )
     lines = [
-        f"# Closed loop on `{spec.task}` ({spec.episodes} seeded episodes from seed {spec.seed}, "
-        f"{spec.episode_time_s:g} s limit)\n",
-        "Means with 95 % bootstrap intervals over episodes; every method drives the same episodes. "
-        "`s / step` is the policy's own time per step (re-plans included).\n",
-        header,
-        "|" + "---|" * (len(TABLE_METRICS) + 2),
+        f"# Closed loop on {named(families.tasks)} ({spec.episode_time_s:g} s limit)\n",
+        origin + "\n",
+        "Each family runs its own block of seeded episodes; within a family every method drives the same "
+        "episodes. Means with 95 % bootstrap intervals over episodes. `s / step` is the policy's own time "
+        "per step (re-plans included).\n",
     ]
-    for name, result in results.items():
-        cells = [_cell(result["metrics"][metric]) for metric, _ in TABLE_METRICS]
-        lines.append(f"| {name} | {result['policy_s_per_step']:.3f} | " + " | ".join(cells) + " |")
-    lines += [
-        "",
-        f"Paired differences to `{reference}` over the same episodes (method minus {reference}):\n",
-        "| method | " + " | ".join(COMPARED_METRICS) + " |",
-        "|" + "---|" * (len(COMPARED_METRICS) + 1),
-    ]
-    for name, result in results.items():
-        if name == reference:
-            continue
-        paired = result["comparison"]["metrics"]
-        cells = []
-        for metric in COMPARED_METRICS:
-            d = paired[metric]
-            ci = d["difference_ci"]
-            interval = "" if ci is None else f" [{ci[0]:+.2f}, {ci[1]:+.2f}]"
-            cells.append(f"{d['difference']:+.2f}{interval}: {d['verdict']}")
-        lines.append(f"| {name} | " + " | ".join(cells) + " |")
-    return "\n".join(lines) + "\n"
+    header = "| method | s / step | " + " | ".join(label for _, label in TABLE_METRICS) + " |"
+    for task, results in by_task.items():
+        count = episodes_of(spec, families, task)
+        lines += [
+            f"## `{task}` ({families.kind(task)}): {_seeds(spec.seed, count)}\n",
+            header,
+            "|" + "---|" * (len(TABLE_METRICS) + 2),
+        ]
+        for name, result in results.items():
+            cells = [cell(result["metrics"][metric]) for metric, _ in TABLE_METRICS]
+            lines.append(f"| {name} | {result['policy_s_per_step']:.3f} | " + " | ".join(cells) + " |")
+        lines += [
+            "",
+            f"Paired differences to `{reference}` over the same episodes (method minus {reference}):\n",
+            "| method | " + " | ".join(COMPARED_METRICS) + " |",
+            "|" + "---|" * (len(COMPARED_METRICS) + 1),
+        ]
+        for name, result in results.items():
+            if name != reference:
+                lines.append(
+                    f"| {name} | " + " | ".join(_paired_cells(result["comparison"]["metrics"])) + " |"
+                )
+        paired = [(name, other) for name in methods for other in results[name].get("paired", {})]
+        if paired:
+            lines += [
+                "",
+                "Each method against each reference over the same episodes (method minus reference):\n",
+                "| method | reference | " + " | ".join(COMPARED_METRICS) + " |",
+                "|" + "---|" * (len(COMPARED_METRICS) + 2),
+            ]
+            for name, other in paired:
+                cells = _paired_cells(results[name]["paired"][other])
+                lines.append(f"| {name} | {other} | " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+def closed_loop_learning_curve(
+    spec: ClosedLoopSpec,
+    name: str,
+    checkpoints: list[tuple[int, Path, int | None]],
+    families: Families,
+    out: Path,
+    cfg,
+    overrides: dict | None = None,
+) -> list[dict]:
+    """Success over `learning_curve_episodes` validation episodes of each learning-curve family at every
+    saved checkpoint ((step, checkpoint, samples seen)), into OUT/<family>/<step>/ (resumable): one point
+    per checkpoint, pooled over the families with a 95 % interval, and each family's own rate."""
+    bootstrap = EvalConfig().bootstrap
+    points = []
+    for step, checkpoint, samples in checkpoints:
+        rows, per_task = [], {}
+        for task in families.curve_tasks:
+            folder = out / task / f"{step:06d}"
+            eval_cfg = _eval_config(
+                spec,
+                cfg,
+                policy=PolicyRef(path=str(checkpoint)),
+                task=task,
+                episodes=spec.learning_curve_episodes,
+                seed=spec.learning_curve_seed,
+                n_action_steps=spec.n_action_steps,
+                policy_overrides=dict(overrides or {}),
+                output_dir=str(folder),
+                name=f"{name}@{step}",
+                max_plots=2,
+            )
+            result = evaluate_closed_loop(eval_cfg)
+            per_task[task] = result["metrics"]["success"]["mean"]
+            ran = read_runs(folder)
+            rows += [ran[seed] for seed in result["seeds"]]
+        pooled = summarize(rows, bootstrap)
+        points.append(
+            {
+                "step": step,
+                "samples": samples,
+                "episodes": len(rows),
+                "success": pooled["success"]["mean"],
+                "success_ci": pooled["success"]["ci"],
+                "collision": pooled["collision"]["mean"],
+                "tasks": per_task,
+            }
+        )
+    return points

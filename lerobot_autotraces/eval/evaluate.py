@@ -3,6 +3,7 @@
     autotraces-eval --policy.path=CKPT --dataset.root=TEST --output_dir=OUT
     autotraces-eval --baseline=constant_velocity --dataset.root=TEST --output_dir=OUT [--compare_to=OTHER]
     autotraces-eval --closed_loop=true --policy.path=CKPT --task=office --episodes=20 --output_dir=OUT
+    autotraces-eval --closed_loop=true --policy.path=CKPT --tasks=corridor,plaza,office --output_dir=OUT
 
 Writes OUT/metrics.md, OUT/metrics.csv, OUT/predictions.npz and plots, then OUT/metrics.json last
 (atomically): an OUT without metrics.json is an evaluation that did not finish. Every report shows, per T,
@@ -25,10 +26,20 @@ from lerobot.utils.collate import lerobot_collate_fn
 from tqdm import tqdm
 
 from ..camera import CameraModel
+from ..checkpoint_files import CheckpointError
 from ..cli import command
-from ..dataset_contract import ACTION_KEY, NAVIGATION_METADATA, STATE_KEY, read_navigation_metadata
+from ..dataset_contract import (
+    ACTION_KEY,
+    NAVIGATION_METADATA,
+    STATE_KEY,
+    NavigationMetadataError,
+    read_navigation_metadata,
+)
+from ..envs.configuration_social_nav import MAX_ENVS
+from ..envs.social_nav_env import check_env_settings
 from ..geometry import compose_actions, split_state
-from .closed_loop import evaluate_closed_loop
+from ..world.scenes import FAMILIES
+from .closed_loop import evaluate_closed_loop, evaluate_closed_loop_tasks
 from .dataset_checks import (
     check_method_history,
     dataset_history,
@@ -56,6 +67,10 @@ logger = logging.getLogger(__name__)
 DEFAULT_HORIZONS = (5, 8, 10)
 LONG_HORIZONS = (12, 15, 18, 20)
 METRICS_FILE = "metrics.json"
+# Most closed-loop episodes one run drives (their seeds are listed up front).
+MAX_EPISODES = 100_000
+# Seeds are the scenes' and gymnasium's: whole numbers in [0, 2**32).
+SEED_LIMIT = 2**32
 
 
 @dataclass
@@ -115,8 +130,11 @@ class EvalConfig:
     compare_to: str | None = None
     # Closed loop instead: drive seeded episodes of the social-navigation environment (no dataset).
     closed_loop: bool = False
-    # Closed loop: scene family (corridor, plaza, office, street).
-    task: str = "office"
+    # Closed loop: scene family (corridor, plaza, office, street; default office).
+    task: str | None = None
+    # Closed loop: several scene families instead (`corridor,plaza,street,office` or a list), each its own
+    # block of the same seeds into OUT/<task>/ (compare_to: OTHER/<task>), with OUT/summary.json beside.
+    tasks: list[str] | str | None = None
     # Closed loop: episodes, seeds seed, seed + 1, ... (the same for every method).
     episodes: int = 20
     # Closed loop: seed of the first episode.
@@ -201,6 +219,65 @@ def _spread(arrays: dict[str, np.ndarray], horizons: list[int]) -> dict[str, dic
     return result
 
 
+def _whole(value: object, low: int, name: str, high: int | None = None) -> None:
+    """Refuse `--name=value` unless it is a whole number in [low, high]."""
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int)
+        or value < low
+        or (high is not None and value > high)
+    ):
+        within = f"in [{low}, {high}]" if high is not None else f"of at least {low}"
+        raise EvalError(f"--{name}={value!r}: give a whole number {within}.")
+
+
+def check_output_dir(cfg: EvalConfig) -> None:
+    """Refuse an --output_dir that is a file (or lies under one) before anything runs."""
+    out = Path(cfg.output_dir)
+    for folder in (out, *out.parents):
+        if folder.exists():
+            if not folder.is_dir():
+                where = "" if folder == out else f" lies under {folder}, which"
+                raise EvalError(f"--output_dir={out}{where} is a file, not a folder.")
+            return
+
+
+def check_options(cfg: EvalConfig) -> None:
+    """Refuse, before anything is read or written, open-loop options no evaluation can run with."""
+    check_output_dir(cfg)
+    _whole(cfg.batch_size, 1, "batch_size")
+    _whole(cfg.num_workers, 0, "num_workers")
+    if cfg.max_samples is not None:
+        _whole(cfg.max_samples, 1, "max_samples")
+    for horizon in cfg.horizons:
+        _whole(horizon, 1, "horizons")
+    _whole(cfg.bootstrap_resamples, 0, "bootstrap_resamples")
+    if not (isinstance(cfg.confidence, int | float) and 0 < cfg.confidence < 1):
+        raise EvalError(f"--confidence={cfg.confidence!r}: give a level in (0, 1), e.g. 0.95.")
+    if cfg.sensitivity_samples < 0:
+        raise EvalError(
+            f"--sensitivity_samples={cfg.sensitivity_samples}: give 0 (no input sensitivity) or a positive "
+            "number of samples."
+        )
+
+
+def check_closed_loop_options(cfg: EvalConfig) -> None:
+    """Refuse, before any folder is made or policy loaded, closed-loop settings that cannot run: an unknown
+    scene family, a seed no scene has, a time limit, an episode count or a batch out of range."""
+    check_output_dir(cfg)
+    if cfg.task is not None and cfg.task not in FAMILIES:
+        raise EvalError(f"--task={cfg.task!r} is not a scene family; choose one of {', '.join(FAMILIES)}.")
+    _whole(cfg.episodes, 1, "episodes", MAX_EPISODES)
+    _whole(cfg.batch_size, 1, "batch_size", MAX_ENVS)
+    _whole(cfg.seed, 0, "seed", SEED_LIMIT - cfg.episodes)
+    try:
+        check_env_settings({"episode_time_s": cfg.episode_time_s}, where="--")
+    except ValueError as err:
+        raise EvalError(str(err)) from None
+    if cfg.n_action_steps is not None:
+        _whole(cfg.n_action_steps, 1, "n_action_steps")
+
+
 def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     """Run the evaluation and write every output; returns the metrics.json content.
 
@@ -209,11 +286,7 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     """
     if not cfg.dataset.root:
         raise EvalError("--dataset.root=TEST_DATASET is required.")
-    if cfg.sensitivity_samples < 0:
-        raise EvalError(
-            f"--sensitivity_samples={cfg.sensitivity_samples}: give 0 (no input sensitivity) or a positive "
-            "number of samples."
-        )
+    check_options(cfg)
     meta = LeRobotDatasetMetadata(cfg.dataset.repo_id, root=cfg.dataset.root)
     if STATE_KEY not in meta.features or ACTION_KEY not in meta.features:
         raise EvalError(f"{cfg.dataset.root} is not in the AutoTraces dataset contract (state and action).")
@@ -399,17 +472,27 @@ def _sensitivity(
 
 
 def _log_closed_loop(result: dict) -> None:
+    where = f"{result['method']} on {result['task']}"
     for name, row in result["metrics"].items():
-        logger.info("%s  %s = %s %s (n=%d)", result["method"], name, row["mean"], row["ci"], row["n"])
+        logger.info("%s  %s = %s %s (n=%d)", where, name, row["mean"], row["ci"], row["n"])
     for name, diff in result.get("comparison", {}).get("metrics", {}).items():
         difference = diff["difference"] or 0.0
-        logger.info("%s: %+.4f %s: %s", name, difference, diff["difference_ci"], diff["verdict"])
+        logger.info("%s %s: %+.4f %s: %s", where, name, difference, diff["difference_ci"], diff["verdict"])
 
 
-@command("autotraces-eval", bad_input=(EvalError,))
+# Bad input met after the options are parsed: a dataset's navigation.json, a checkpoint's files.
+BAD_INPUT = (EvalError, NavigationMetadataError, CheckpointError)
+
+
+@command("autotraces-eval", bad_input=BAD_INPUT)
 def main(cfg: EvalConfig) -> None:
     if cfg.closed_loop:
-        _log_closed_loop(evaluate_closed_loop(cfg))
+        check_closed_loop_options(cfg)
+        if cfg.tasks is not None:
+            for result in evaluate_closed_loop_tasks(cfg)["results"].values():
+                _log_closed_loop(result)
+        else:
+            _log_closed_loop(evaluate_closed_loop(cfg))
         return
     metrics = evaluate(cfg)
     for h, row in metrics["horizons"].items():

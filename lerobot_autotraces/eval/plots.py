@@ -138,24 +138,71 @@ def plot_l2_against_horizon(results: list[dict], path: Path) -> None:
     plt.close(fig)
 
 
-def plot_learning_curves(curves: dict[str, list[dict]], horizon: int, path: Path) -> None:
-    """Validation L2 (m) at horizon T against training step, one line per method, 95 % intervals as bars."""
-    fig, ax = plt.subplots(figsize=(5.5, 3.8))
-    for k, (name, points) in enumerate(curves.items()):
+def _progress(points: list[dict]) -> tuple[list[int], str]:
+    """The x values of a curve: samples seen (steps x batch size) when every point knows them, else steps."""
+    if points and all(p.get("samples") is not None for p in points):
+        return [p["samples"] for p in points], "training samples seen (steps x batch size)"
+    return [p["step"] for p in points], "training step"
+
+
+def _interval_bars(values: np.ndarray, ci: list | None) -> np.ndarray:
+    bounds = np.array([c if c is not None else [v, v] for v, c in zip(values, ci, strict=True)])
+    return np.stack([values - bounds[:, 0], bounds[:, 1] - values])
+
+
+def plot_learning_curves(
+    curves: dict[str, list[dict]],
+    horizon: int,
+    path: Path,
+    closed_loop: dict[str, list[dict]] | None = None,
+    closed_loop_tasks: list[str] | None = None,
+) -> None:
+    """Validation L2 (m) at horizon T against training samples seen, one line per method, 95 % intervals
+    as bars; with `closed_loop`, beside it the closed-loop success on validation seeds of
+    `closed_loop_tasks` at the same checkpoints."""
+    panels = 2 if closed_loop else 1
+    fig, axes = plt.subplots(1, panels, figsize=(5.5 * panels, 3.8), squeeze=False)
+    colours = {
+        name: METHOD_COLOURS[k % len(METHOD_COLOURS)]
+        for k, name in enumerate({**curves, **(closed_loop or {})})
+    }
+    ax = axes[0, 0]
+    labels = set()
+    for name, points in curves.items():
         points = [p for p in points if p["L2"] is not None]
         if not points:
             continue
-        steps = [p["step"] for p in points]
+        x, label = _progress(points)
+        labels.add(label)
         l2 = np.array([p["L2"] for p in points])
-        ci = np.array([p["L2_ci"] or [p["L2"], p["L2"]] for p in points])
-        colour = METHOD_COLOURS[k % len(METHOD_COLOURS)]
-        ax.errorbar(
-            steps, l2, yerr=[l2 - ci[:, 0], ci[:, 1] - l2], fmt="o-", color=colour, capsize=3, label=name
-        )
-    ax.set_xlabel("training step")
+        yerr = _interval_bars(l2, [p["L2_ci"] for p in points])
+        ax.errorbar(x, l2, yerr=yerr, fmt="o-", color=colours[name], capsize=3, label=name)
+    ax.set_xlabel(" / ".join(sorted(labels)) or "training step")
     ax.set_ylabel(f"validation L2 at T={horizon} (m)")
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.set_title("open loop (validation split)", fontsize=9)
+    if closed_loop:
+        ax = axes[0, 1]
+        labels = set()
+        for name, points in closed_loop.items():
+            points = [p for p in points if p["success"] is not None]
+            if not points:
+                continue
+            x, label = _progress(points)
+            labels.add(label)
+            success = np.array([p["success"] for p in points])
+            yerr = _interval_bars(success, [p["success_ci"] for p in points])
+            ax.errorbar(x, success, yerr=yerr, fmt="s-", color=colours[name], capsize=3, label=name)
+        episodes = {p["episodes"] for points in closed_loop.values() for p in points}
+        where = ", ".join(closed_loop_tasks or [])
+        ax.set_xlabel(" / ".join(sorted(labels)) or "training step")
+        ax.set_ylabel("closed-loop success")
+        ax.set_ylim(-0.05, 1.05)
+        ax.set_title(f"closed loop, validation seeds ({where}; {'/'.join(map(str, sorted(episodes)))} "
+                     "episodes a point)", fontsize=9)  # fmt: skip
+    for ax in axes[0]:
+        ax.grid(alpha=0.3)
+        if ax.get_legend_handles_labels()[0]:
+            ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -8,10 +8,19 @@ from typing import Any
 
 import numpy as np
 import torch
+from draccus.utils import DraccusException
 from lerobot.configs.policies import PreTrainedConfig
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from lerobot.utils.import_utils import register_third_party_plugins
 
+from ..backbones import SMOLLM2_BACKBONES
+from ..backbones.hub import check_family
+from ..checkpoint_files import (
+    CONFIG_FILE,
+    check_safetensors_header,
+    read_checkpoint_config,
+    refuse_checkpoint_remote_code,
+)
 from ..dataset_contract import ACTION_KEY, STATE_KEY
 from ..geometry import compose_actions
 from ..trajectory_modes import trajectory_mode
@@ -84,7 +93,7 @@ def load_policy_config(
     {noise_scheduler_type: DDIM, num_inference_steps: 10}); the checkpoint on disk is left as it is.
     """
     register_third_party_plugins()
-    config = PreTrainedConfig.from_pretrained(path)
+    config = _read_checkpoint_config(path)
     config.device = device
     if hasattr(config, "trust_remote_code"):
         config.trust_remote_code = trust_remote_code  # the user's word, never the checkpoint's
@@ -95,7 +104,65 @@ def load_policy_config(
                 f"{path}: a {config.type} policy config has no field {key!r} to override at evaluation."
             )
         setattr(config, key, value)
+    if config.type == "autotraces":
+        _check_backbone(path, config)
+    local = Path(path)
+    for weights in sorted(local.glob("*.safetensors")) if local.is_dir() else ():
+        check_safetensors_header(weights)  # before anything is sized by what a file claims to hold
     return config
+
+
+def _one_line(err: BaseException) -> str:
+    text = " ".join(str(err).split())
+    cause = err.__cause__
+    if isinstance(err, DraccusException) and cause is not None:  # draccus wraps a config's own refusal
+        text = f"{text}: {' '.join(str(cause).split())}"
+    return f"{type(err).__name__}: {text}" if text else type(err).__name__
+
+
+def _read_checkpoint_config(path: str | Path) -> PreTrainedConfig:
+    """The checkpoint's config.json parsed as LeRobot does, or EvalError naming the checkpoint and what is
+    wrong (no such folder, no config.json, not JSON, an unknown policy type, a field out of range)."""
+    local = Path(path)
+    text = str(path)
+    if local.exists() and not local.is_dir():
+        raise EvalError(f"--policy.path={path} is a file, not a checkpoint folder (config.json, weights).")
+    hub_id = text.count("/") <= 1 and not text.startswith(("/", ".", "~"))
+    if not local.exists() and not hub_id:
+        raise EvalError(
+            f"--policy.path={path}: no such checkpoint folder (nor a Hub id, which is owner/name)."
+        )
+    saved = None
+    if local.is_dir():  # refuses a missing, unreadable or non-object config.json by name
+        saved = read_checkpoint_config(local)[1].get("type")
+    if saved == "autotraces":
+        refuse_checkpoint_remote_code(path)  # said first: a checkpoint cannot ask to run code
+    try:
+        return PreTrainedConfig.from_pretrained(path)
+    except (OSError, ValueError, KeyError, DraccusException) as err:
+        kind = f"{saved} " if isinstance(saved, str) else ""
+        raise EvalError(
+            f"--policy.path={path}: cannot read the {kind}checkpoint's {CONFIG_FILE} ({_one_line(err)})."
+        ) from err
+
+
+def _check_backbone(path: str | Path, config: PreTrainedConfig) -> None:
+    """Refuse, before any weight is read, an AutoTraces checkpoint whose backbone (a hub id or folder it
+    names) cannot be loaded: reads only the backbone's config.json."""
+    name = config.backbone
+    if name == "tiny" or name in SMOLLM2_BACKBONES:
+        return
+    try:
+        check_family(
+            name,
+            revision=config.backbone_revision,
+            local_files_only=False,
+            trust_remote_code=config.trust_remote_code,
+        )
+    except (OSError, ValueError) as err:  # PermissionError (custom code) is an OSError
+        raise EvalError(
+            f"--policy.path={path}: its backbone {name!r} cannot be loaded: {' '.join(str(err).split())}"
+        ) from err
 
 
 def preprocessor_overrides(config: PreTrainedConfig, device: str) -> dict[str, dict[str, Any]]:

@@ -5,6 +5,7 @@ held-out family that is test only (the paper's cross-scene setting). Every step 
 output is complete, so a rerun resumes.
 """
 
+import json
 import logging
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +14,8 @@ from conversion.convert import ConvertConfig, convert
 
 from ..cot.annotate import AnnotateConfig, AnnotateDatasetConfig
 from ..cot.annotate import run as annotate
-from ..world.export import WorldConfig, generate
+from ..world.export import MANIFEST, WorldConfig, generate
+from ..world.scenes import corpus_scene_seed
 
 logger = logging.getLogger(__name__)
 
@@ -38,6 +40,14 @@ class SyntheticDataSpec:
     workers: int = 2
     # Write offline geometric rationales into the train split (stage 1 reads them).
     annotate: bool = True
+
+
+# The suite's two worlds under output_dir/raw: the training families' and the held-out family's.
+WORLDS = ("scenes", "held_out_scene")
+
+
+def family_list(families: str) -> list[str]:
+    return [f.strip() for f in families.split(",") if f.strip()]
 
 
 @dataclass(frozen=True)
@@ -81,6 +91,35 @@ def _convert(raw: Path, out: Path, repo_id: str, spec: SyntheticDataSpec, **spli
             **splits,
         )
     )
+
+
+def planned_scene_seeds(spec: SyntheticDataSpec) -> dict[int, str]:
+    """The scene seed of every recording the suite's worlds will hold, before any is generated: what a
+    closed-loop episode must never replay (its scene is seeded directly by its seed)."""
+    seeds = {}
+    worlds = (
+        (WORLDS[0], family_list(spec.families), spec.episodes, spec.seed),
+        (WORLDS[1], family_list(spec.held_out_family), spec.held_out_episodes, spec.seed + 1000),
+    )
+    for world, families, episodes, seed in worlds:
+        for index in range(episodes):
+            family = families[index % len(families)] if families else "?"
+            seeds[corpus_scene_seed(seed, index)] = f"raw/{world} recording {index} ({family})"
+    return seeds
+
+
+def recorded_scene_seeds(output_dir: Path) -> dict[int, str]:
+    """The `scene_seed` of every file listed in the suite's world manifests (raw/*/world_manifest.json)
+    that exist, each with the file it belongs to."""
+    seeds = {}
+    for world in WORLDS:
+        manifest = Path(output_dir) / "raw" / world / MANIFEST
+        if not manifest.is_file():
+            continue
+        for entry in json.loads(manifest.read_text()).get("files", []):
+            if "scene_seed" in entry:
+                seeds.setdefault(int(entry["scene_seed"]), f"raw/{world}/{entry.get('file', '?')}")
+    return seeds
 
 
 def prepare_synthetic_data(

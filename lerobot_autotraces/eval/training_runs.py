@@ -48,6 +48,16 @@ def saved_checkpoints(run_dir: Path) -> list[tuple[int, Path]]:
     return sorted(found)
 
 
+def samples_seen(step: int, checkpoint: Path) -> int | None:
+    """Training samples a checkpoint has seen: its step times the batch size of its train_config.json
+    (None when that is not readable)."""
+    try:
+        batch_size = json.loads((checkpoint / TRAIN_CONFIG_NAME).read_text())["batch_size"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return step * int(batch_size) if isinstance(batch_size, int) else None
+
+
 def last_checkpoint(run_dir: Path) -> Path:
     return run_dir / "checkpoints" / "last" / "pretrained_model"
 

@@ -128,6 +128,10 @@ class WorldConfig:
             raise WorldError(f"--format must be one of {', '.join(FORMATS)}, not {self.format!r}")
         if self.episodes < 1 or self.workers < 1:
             raise WorldError("--episodes and --workers must be >= 1")
+        if self.seed < 0:
+            raise WorldError(
+                f"--seed={self.seed}: give a whole number >= 0 (episode k's scene is drawn from it)"
+            )
         if self.twins and self.format != "gnm":
             raise WorldError("--twins applies to --format=gnm only")
         dt = self.simulation().dt_s
@@ -244,6 +248,8 @@ def _prepare(cfg: WorldConfig) -> None:
     """An empty output folder, marked as this tool's so that --overwrite may later delete it, even when a run
     was cut short before its manifest was written."""
     out = cfg.output_dir
+    if out.exists() and not out.is_dir():
+        raise WorldError(f"--output_dir={out} is a file, not a folder")
     if out.exists() and any(out.iterdir()):
         if not cfg.overwrite:
             raise WorldError(f"{out} is not empty (pass --overwrite to replace an earlier world there)")

@@ -450,10 +450,14 @@ def make_scene(family: str, seed: int) -> Scene:
     )
 
 
+def corpus_scene_seed(seed: int, index: int) -> int:
+    """The 32-bit scene seed of episode `index` of the corpus of seed `seed`."""
+    return int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
+
+
 def episode_scene(families: Sequence[str], seed: int, index: int) -> Scene:
     """Episode `index` of a corpus: families taken in turn, each episode with its own seed derived from
     (seed, index), so an episode does not depend on how many others are generated or by which worker."""
     if not families:
         raise ValueError("need at least one scene family")
-    scene_seed = int(np.random.SeedSequence([seed, index]).generate_state(1)[0])
-    return make_scene(families[index % len(families)], scene_seed)
+    return make_scene(families[index % len(families)], corpus_scene_seed(seed, index))
