@@ -66,8 +66,10 @@ class DemoScale:
 
 # Sized for 20 minutes on 2 cores. The `text` baseline's steps are longer (history and answers written as
 # digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2. The world, its splits and the
-# budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen.
-FULL = DemoScale("smollm2", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3, 4, 120.0, 2)
+# budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen, with the
+# random vision tower (`smollm2-scratch`) that recipe was chosen and measured with; the world-pretrained one
+# is compared with it on validation first (configs/benchmark/perception_validation.yaml).
+FULL = DemoScale("smollm2-scratch", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3, 4, 120.0, 2)
 QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3, 2, 4.0, 1)
 # Closed loop in the demo: `point` and ACT re-plan every 5 s beside the references, on each trained family
 # (2 episodes each) and the held-out one (4). The text baseline

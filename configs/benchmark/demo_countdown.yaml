@@ -20,7 +20,7 @@ methods:
   - name: coordinates-only-stage1
     evaluate: false
     train_args: [--policy.type=autotraces, --policy.stage=1, --policy.point_time_encoding=false,
-                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.001, --steps=16,
+                 --policy.backbone=smollm2-scratch, --policy.video_frames=4, --policy.optimizer_lr=0.001, --steps=16,
                  --save_freq=16, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
   - name: autotraces-point-coordinates-only

@@ -15,7 +15,7 @@ device: cpu
 methods:
   - name: autotraces-stage1
     evaluate: false
-    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2-scratch, --policy.video_frames=4,
                  --policy.optimizer_lr=0.001, --steps=16, --save_freq=16, --batch_size=2, --num_workers=0,
                  --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   # Per-group boosts (text head and new token rows 10x, point modules 3x, L1 weight 0.2), raw metres.
@@ -44,12 +44,12 @@ methods:
   # The text baseline with and without the same text-head boost.
   - name: text-boost
     train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
-                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.001,
+                 --policy.backbone=smollm2-scratch, --policy.video_frames=4, --policy.optimizer_lr=0.001,
                  --policy.optimizer_text_head_lr_scale=10, --steps=40, --save_freq=40, --batch_size=2,
                  --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: text-plain
     train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
-                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.001,
+                 --policy.backbone=smollm2-scratch, --policy.video_frames=4, --policy.optimizer_lr=0.001,
                  --steps=40, --save_freq=40, --batch_size=2,
                  --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   # The peak learning rate, for both methods, around the 1e-3 above.
@@ -65,12 +65,12 @@ methods:
                  --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: text-plain-lr3e-4
     train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
-                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.0003,
+                 --policy.backbone=smollm2-scratch, --policy.video_frames=4, --policy.optimizer_lr=0.0003,
                  --steps=40, --save_freq=40, --batch_size=2,
                  --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: text-plain-lr3e-3
     train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
-                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.003,
+                 --policy.backbone=smollm2-scratch, --policy.video_frames=4, --policy.optimizer_lr=0.003,
                  --steps=40, --save_freq=40, --batch_size=2,
                  --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
 claims:

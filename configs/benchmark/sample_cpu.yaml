@@ -10,10 +10,10 @@ batch_size: 8
 device: cpu
 methods:
   - name: autotraces-point
-    train_args: [--policy.type=autotraces, --policy.backbone=smollm2, --policy.device=cpu, --policy.push_to_hub=false,
+    train_args: [--policy.type=autotraces, --policy.backbone=smollm2-scratch, --policy.device=cpu, --policy.push_to_hub=false,
                  --batch_size=2, --steps=200, --num_workers=0, --save_freq=200]
   - name: llava-video-text
-    train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.backbone=smollm2,
+    train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.backbone=smollm2-scratch,
                  --policy.device=cpu, --policy.push_to_hub=false, --batch_size=2, --steps=200, --num_workers=0,
                  --save_freq=200]
   - name: act

@@ -6,6 +6,9 @@
 # -> closed loop on every trained family and the held-out `office`, with a closed-loop learning curve of
 # `point` and ACT on validation seeds. Sized for 2 hours on 2 cores before the closed loop covered the trained
 # families and drew learning curves (BENCHMARKS.md); those add roughly 25-35 min (not yet measured).
+# Every AutoTraces run sees through the random vision tower (`smollm2-scratch`) these numbers were measured
+# with; the world-pretrained frozen one (`smollm2`, the library default) is compared with it on validation
+# in configs/benchmark/perception_validation.yaml first.
 # Budgets (steps x batch) are stated per method. The recipe is the one chosen on validation
 # (configs/benchmark/demo_validation.yaml), at the budgets it was chosen at: stage 2 100 x 2, the text
 # baseline 40 x 2 at its own peak rate (3e-4) without the text-head boost it was worse with.
@@ -24,7 +27,7 @@ device: cpu
 methods:
   - name: autotraces-stage1            # 40 steps x batch 2
     evaluate: false
-    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2-scratch, --policy.video_frames=4,
                  --policy.optimizer_lr=0.001, --steps=40, --save_freq=40, --batch_size=2, --num_workers=0,
                  --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: autotraces-point             # stage 1 + 100 steps x batch 2
@@ -37,7 +40,7 @@ methods:
                  --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: autotraces-point-without-cot # 100 steps x batch 2, no stage 1 (Fig. 4)
     horizons: [5, 8, 10]               # the trained horizons (Fig. 4)
-    train_args: [--policy.type=autotraces, --policy.backbone=smollm2, --policy.video_frames=4,
+    train_args: [--policy.type=autotraces, --policy.backbone=smollm2-scratch, --policy.video_frames=4,
                  --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
                  --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=100,
                  --save_freq=100, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
@@ -46,7 +49,7 @@ methods:
     horizons: [5, 8, 10]               # the trained horizons (Fig. 5)
     # init_checkpoint, not --policy.path: the latter would keep stage 1's `point` prompt step.
     train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:autotraces-stage1}",
-                 --policy.stage=2, --policy.trajectory_mode=fixed, --policy.backbone=smollm2,
+                 --policy.stage=2, --policy.trajectory_mode=fixed, --policy.backbone=smollm2-scratch,
                  --policy.video_frames=4, --policy.optimizer_lr=0.001, --policy.optimizer_text_head_lr_scale=10,
                  --policy.optimizer_point_modules_lr_scale=3, --policy.point_loss_weight=0.2, --steps=100,
                  --save_freq=100, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
@@ -57,7 +60,7 @@ methods:
     # Closed loop: asked for the 5 motions it executes (~60 tokens a plan instead of ~140 at T = 10).
     eval_policy_overrides: {inference_horizon: 5}
     train_args: [--policy.type=autotraces, --policy.trajectory_mode=text, --policy.max_new_tokens=168,
-                 --policy.backbone=smollm2, --policy.video_frames=4, --policy.optimizer_lr=0.0003, --steps=40,
+                 --policy.backbone=smollm2-scratch, --policy.video_frames=4, --policy.optimizer_lr=0.0003, --steps=40,
                  --save_freq=20, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
   - name: act                          # 400 steps x batch 8

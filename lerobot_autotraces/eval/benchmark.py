@@ -272,9 +272,11 @@ def _evaluate_once(
     cfg: BenchmarkConfig,
     overrides: dict | None = None,
     root: Path | None = None,
+    sensitivity_samples: int | None = None,
 ) -> dict:
     """The metrics of one method on one dataset: reused when complete, else (re)computed (an incomplete
-    evaluation is removed first, only if it lies inside `root`, default the suite's eval/)."""
+    evaluation is removed first, only if it lies inside `root`, default the suite's eval/); the input
+    sensitivity on `sensitivity_samples` samples (None: autotraces-eval's default)."""
     root = _eval_root(cfg) if root is None else root
     check_owned(out, root)
     finished = _finished_evaluation(out, horizons, overrides)
@@ -296,6 +298,8 @@ def _evaluate_once(
         trust_remote_code=cfg.trust_remote_code,
         policy_overrides=dict(overrides or {}),
     )
+    if sensitivity_samples is not None:
+        eval_cfg.sensitivity_samples = sensitivity_samples
     return evaluate(eval_cfg, predictor)
 
 
@@ -350,6 +354,7 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
             cfg,
             method.eval_policy_overrides,
             root=_curves_root(cfg),
+            sensitivity_samples=0,  # a learning curve's points need L2 only
         )
         row = metrics["horizons"][str(cfg.learning_curve_horizon)]
         points.append(
