@@ -195,3 +195,39 @@ def test_the_training_progress_bar_reads_lerobot_train_s_step_counter():
     assert logged_step("INFO 2026-12-15 train.py:412 step:20 smpl:40 ep:1 epch:0.56 loss:0.93") == 20
     assert logged_step("step:1K smpl:2K loss:0.1") == 1000 and logged_step("step:2.5K") == 2500
     assert logged_step("Creating dataset; no counter here") is None
+
+
+def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
+    sample_dataset_root, tmp_path, caplog
+):
+    """Same method, data, samples, horizons: reused. Another baseline under the same name, other samples,
+    or a rewritten dataset: evaluated again, and the log says which setting differs."""
+    import shutil
+
+    from lerobot_autotraces.eval.benchmark import _evaluate_once
+
+    root = tmp_path / "data"
+    shutil.copytree(sample_dataset_root, root)
+    data = DatasetSpec(name="sample", root=str(root), repo_id="local/sample")
+    cfg = BenchmarkConfig(name="reuse", output_dir=str(tmp_path / "suite"), batch_size=4)
+    out = tmp_path / "suite" / "eval" / "sample" / "method"
+
+    def run(baseline="constant_velocity", max_samples=6):
+        caplog.clear()
+        with caplog.at_level("INFO"):
+            metrics = _evaluate_once("method", None, None, baseline, data, out, [5], max_samples, cfg)
+        return metrics, caplog.text
+
+    first, _ = run()
+    stamp = (out / "metrics.json").stat().st_mtime_ns
+    again, _ = run()
+    assert again == first and (out / "metrics.json").stat().st_mtime_ns == stamp  # reused
+    other, log = run(baseline="goal_line")
+    assert "differs in baseline" in log and other["horizons"] != first["horizons"]
+    _, log = run(baseline="goal_line", max_samples=4)
+    assert "differs in" in log and "max_samples" in log
+    info = root / "meta" / "info.json"
+    info.write_text(info.read_text())  # the same bytes, rewritten: a dataset that may have changed
+    os.utime(info, ns=(stamp + 10**9, stamp + 10**9))
+    _, log = run(baseline="goal_line", max_samples=4)
+    assert "dataset_fingerprint" in log

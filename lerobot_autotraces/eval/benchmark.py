@@ -18,6 +18,7 @@ before any data is built or any training starts, and a rerun removes only folder
 the suite writes (`owned_paths.remove_owned`), never a symbolic link.
 """
 
+import hashlib
 import json
 import logging
 from dataclasses import dataclass, field
@@ -40,7 +41,7 @@ from .closed_loop_suite import (
     closed_loop_learning_curve,
     run_closed_loop,
 )
-from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
+from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate, write_atomic
 from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
@@ -244,18 +245,55 @@ def _check_closed_loop(cfg: BenchmarkConfig) -> None:
         check_seeds_disjoint(spec, families, recordings)
 
 
-def _finished_evaluation(out: Path, horizons: list[int], overrides: dict | None = None) -> dict | None:
-    """The metrics of a complete evaluation (every horizon asked, predictions saved, the same policy
-    overrides), else None."""
+# Beside an evaluation's metrics.json: everything that decided its numbers, so a rerun reuses it only then.
+EVALUATION_KEY = "evaluation_key.json"
+
+
+def _file_fingerprint(path: Path) -> list:
+    stat = path.stat()
+    return [path.name, stat.st_size, stat.st_mtime_ns]
+
+
+def _dataset_fingerprint(root: Path) -> str:
+    """A digest of the dataset's metadata and of every data file's size and time: a rewrite changes it."""
+    digest = hashlib.sha256()
+    for file in sorted(p for p in root.rglob("*") if p.is_file()):
+        digest.update(json.dumps([str(file.relative_to(root)), *_file_fingerprint(file)[1:]]).encode())
+    return digest.hexdigest()
+
+
+def _evaluation_key(
+    checkpoint: Path | None, baseline: str | None, dataset: "DatasetSpec", horizons: list[int],
+    max_samples: int | None, overrides: dict | None, sensitivity_samples: int | None,
+) -> dict:  # fmt: skip
+    """What decides an evaluation's numbers: the method (checkpoint files or baseline), the dataset and its
+    fingerprint, the samples, horizons and overrides."""
+    weights = sorted(Path(checkpoint).glob("*.safetensors")) if checkpoint else []
+    return {
+        "checkpoint": str(Path(checkpoint).resolve()) if checkpoint else None,
+        "checkpoint_files": [_file_fingerprint(p) for p in weights],
+        "baseline": baseline,
+        "dataset_root": str(Path(dataset.root).resolve()),
+        "dataset_fingerprint": _dataset_fingerprint(Path(dataset.root)),
+        "max_samples": max_samples,
+        "horizons": sorted(int(h) for h in horizons),
+        "policy_overrides": dict(overrides or {}),
+        "sensitivity_samples": sensitivity_samples,
+    }
+
+
+def _finished_evaluation(out: Path, key: dict, name: str) -> dict | None:
+    """The metrics of a complete evaluation made with exactly `key`, else None (the log says why)."""
     try:
         metrics = json.loads((out / "metrics.json").read_text())
+        stored = json.loads((out / EVALUATION_KEY).read_text())
     except (OSError, ValueError):
         return None
-    if not (out / "predictions.npz").is_file():
+    if not isinstance(metrics, dict) or not (out / "predictions.npz").is_file():
         return None
-    if not isinstance(metrics, dict) or not {str(h) for h in horizons} <= set(metrics.get("horizons", {})):
-        return None
-    if metrics.get("policy_overrides", {}) != (overrides or {}):
+    differ = sorted(k for k in key if not isinstance(stored, dict) or stored.get(k) != key[k])
+    if differ:
+        logger.info("%s: evaluating again, the stored evaluation differs in %s", name, ", ".join(differ))
         return None
     return metrics
 
@@ -279,11 +317,14 @@ def _evaluate_once(
     sensitivity on `sensitivity_samples` samples (None: autotraces-eval's default)."""
     root = _eval_root(cfg) if root is None else root
     check_owned(out, root)
-    finished = _finished_evaluation(out, horizons, overrides)
+    key = _evaluation_key(
+        checkpoint, baseline, dataset, horizons, max_samples, overrides, sensitivity_samples
+    )
+    finished = _finished_evaluation(out, key, name)
     if finished is not None:
         return finished
     if out.exists():
-        logger.info("%s: re-running the incomplete evaluation in %s", name, out)
+        logger.info("%s: re-running the evaluation in %s", name, out)
         remove_owned(out, root)
     eval_cfg = EvalConfig(
         policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
@@ -300,7 +341,9 @@ def _evaluate_once(
     )
     if sensitivity_samples is not None:
         eval_cfg.sensitivity_samples = sensitivity_samples
-    return evaluate(eval_cfg, predictor)
+    metrics = evaluate(eval_cfg, predictor)
+    write_atomic(out / EVALUATION_KEY, json.dumps(key, indent=2) + "\n")
+    return metrics
 
 
 def evaluate_method(

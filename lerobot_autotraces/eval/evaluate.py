@@ -167,7 +167,7 @@ def _delta_timestamps(predictor: Predictor, meta: LeRobotDatasetMetadata, horizo
     return timestamps
 
 
-def _write_atomic(path: Path, text: str) -> None:
+def write_atomic(path: Path, text: str) -> None:
     """Write next to `path`, then rename: a reader sees the old file, the whole new one, or none."""
     partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
     partial.write_text(text)
@@ -426,7 +426,7 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     camera = CameraModel.from_navigation(navigation)
     plot_cases({name: arrays}, arrays, horizons, out / "cases.png", camera=camera, dataset=dataset)
     plot_l2_against_horizon([metrics], out / "l2_vs_horizon.png")
-    _write_atomic(out / METRICS_FILE, json.dumps(metrics, indent=2))
+    write_atomic(out / METRICS_FILE, json.dumps(metrics, indent=2))
     logger.info("Wrote %s", out / METRICS_FILE)
     return metrics
 
