@@ -222,3 +222,25 @@ def test_a_claim_is_checked_before_any_training(claim, named, capsys, tmp_path):
     if claim.get("metric") == "l2":
         assert "['L2', 'L1', 'FDE', 'IEAcc']" in line
     assert not (tmp_path / "out" / "runs").exists()
+
+
+@pytest.mark.parametrize(
+    ("changes", "named"),
+    [
+        ({"batch_size": 0}, "batch_size must be a whole number >= 1, got 0"),
+        ({"max_samples": -3}, "max_samples must be a whole number >= 1"),
+        ({"closed_loop": {"tasks": ["office"], "episode_time_s": 1e9}}, "closed_loop.episode_time_s must be"),
+        ({"closed_loop": {"tasks": ["office"], "seed": -1}}, "closed_loop.seed must be a whole number >= 0"),
+    ],
+    ids=["batch-size-0", "negative-samples", "endless-episodes", "negative-seed"],
+)
+def test_sizes_out_of_range_are_refused_before_any_training(changes, named, capsys, tmp_path):
+    line = _refuse(capsys, tmp_path, _suite(tmp_path, **changes))
+    assert named in line, line
+    assert not (tmp_path / "out" / "runs").exists()
+
+
+def test_an_output_dir_that_is_a_file_is_refused(capsys, tmp_path):
+    (tmp_path / "file").write_text("not a folder")
+    line = _refuse(capsys, tmp_path, _suite(tmp_path, output_dir=str(tmp_path / "file")))
+    assert "is a file, not a folder" in line

@@ -189,6 +189,12 @@ def check_suite(cfg: BenchmarkConfig) -> None:
     method it does not evaluate or an unknown metric, a closed-loop section naming what it does not train,
     and a folder it would remove that is a symbolic link or lies outside output_dir."""
     check_name("suite", cfg.name)
+    if Path(cfg.output_dir).exists() and not Path(cfg.output_dir).is_dir():
+        raise ValueError(f"output_dir {cfg.output_dir} is a file, not a folder")
+    for name in ("batch_size", "max_samples", "learning_curve_samples"):
+        value = getattr(cfg, name)
+        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
+            raise ValueError(f"{name} must be a whole number >= 1, got {value!r}.")
     check_unique_names("method", [m.name for m in cfg.methods])
     check_unique_names("test set", [t.name for t in cfg.test_datasets])
     for test in cfg.test_datasets:  # OUT/<test>/ holds its report, beside the suite's own folders

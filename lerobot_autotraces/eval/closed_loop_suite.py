@@ -6,6 +6,7 @@ learning curves also drive a few validation episodes at every saved checkpoint."
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..envs.social_nav_env import check_env_settings
 from .closed_loop import (
     DEFAULT_TASK,
     TABLE_METRICS,
@@ -135,6 +136,11 @@ def check_closed_loop_spec(
     unknown family, or runs no episode, or whose learning-curve seeds are reported ones too."""
     families = families or closed_loop_families(spec)
     check_counts(spec.episodes, spec.batch_size, where="closed_loop.")
+    check_env_settings({"episode_time_s": spec.episode_time_s}, where="closed_loop.")
+    for name in ("seed", "learning_curve_seed"):
+        value = getattr(spec, name)
+        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+            raise ValueError(f"closed_loop.{name} must be a whole number >= 0, got {value!r}.")
     for key, least in (("trained_episodes", 1), ("learning_curve_episodes", 0)):
         value = getattr(spec, key)
         if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < least):
