@@ -420,6 +420,18 @@ CASES = [
         r"says history_length=3, but 'observation\.state' holds 18 values",
         (),
     ),
+    Case(
+        "annotate-retries-for-ever",
+        "autotraces-annotate",
+        lambda i, out: [
+            f"--dataset.root={i.dataset()}",
+            "--backend=openai",
+            "--openai.base_url=http://127.0.0.1:9/v1",
+            "--openai.max_retries=-1",
+        ],
+        r"openai\.max_retries must be a number in \[0, 100\], got -1",
+        (),
+    ),
     # autotraces-world and autotraces-sample-data.
     Case(
         "world-output-dir-a-file",

@@ -67,6 +67,27 @@ class OpenAIConfig:
     # Longest reply body read, bytes; a longer one is a failed attempt (answers are a few kB).
     max_body_bytes: int = 4 * 2**20
 
+    def __post_init__(self) -> None:
+        """Each setting that sizes time or memory within its range (OPENAI_SETTING_RANGES): a negative
+        retry count would retry for ever."""
+        for name, (low, high) in OPENAI_SETTING_RANGES.items():
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
+                raise ValueError(f"openai.{name} must be a number in [{low:g}, {high:g}], got {value!r}.")
+        if self.timeout_s <= 0:
+            raise ValueError(f"openai.timeout_s must be > 0 seconds, got {self.timeout_s!r}.")
+
+
+OPENAI_SETTING_RANGES: dict[str, tuple[float, float]] = {
+    "max_tokens": (1, 32768),
+    "temperature": (0.0, 2.0),
+    "timeout_s": (0.0, 3600.0),
+    "max_retries": (0, 100),
+    "backoff_s": (0.0, 600.0),
+    "backoff_max_s": (0.0, 3600.0),
+    "max_body_bytes": (1024, 256 * 2**20),
+}
+
 
 class _Retry(Exception):
     """One attempt failed in a way a later attempt may not (429, 5xx, timeout, connection, bad reply)."""
