@@ -297,6 +297,9 @@ def _finished_evaluation(out: Path, key: dict, name: str) -> dict | None:
         return None
     if not isinstance(metrics, dict) or not (out / "predictions.npz").is_file():
         return None
+    if not {str(h) for h in key["horizons"]} <= set(metrics.get("horizons", {})):
+        logger.info("%s: evaluating again, the stored metrics lack a horizon asked for", name)
+        return None
     differ = sorted(k for k in key if not isinstance(stored, dict) or stored.get(k) != key[k])
     if differ:
         logger.info("%s: evaluating again, the stored evaluation differs in %s", name, ", ".join(differ))
@@ -362,7 +365,8 @@ def evaluate_method(
     results = []
     for test in tests:
         out = _eval_root(cfg) / test.name / method.name
-        unfinished = _finished_evaluation(out, horizons, overrides) is None
+        key = _evaluation_key(checkpoint, method.baseline, test, horizons, cfg.max_samples, overrides, None)
+        unfinished = _finished_evaluation(out, key, method.name) is None
         if predictor is None and checkpoint is not None and unfinished:
             predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code, overrides=overrides)
         results.append(
