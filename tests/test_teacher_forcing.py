@@ -8,13 +8,15 @@ from lerobot_autotraces.geometry import compose_actions
 from .policy_helpers import build, inference_batch, raw_batch
 
 INDICES = [3, 13, 27, 40, 52, 66]
+# Twelve samples over the three episodes: with six, 120 steps left the free-running error at 0.52 m.
+OVERFIT_INDICES = [3, 8, 13, 18, 27, 33, 40, 45, 52, 60, 66, 70]
 HORIZON = 4
 
 
-def _train(policy, pre, dataset, steps: int) -> list[dict]:
+def _train(policy, pre, dataset, steps: int, indices: list[int] = INDICES) -> list[dict]:
     policy.train()
     optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=3e-3)
-    raw = raw_batch(dataset, INDICES)
+    raw = raw_batch(dataset, indices)
     logs = []
     for _ in range(steps):
         loss, info = policy.forward(pre(dict(raw)))
@@ -62,9 +64,9 @@ def test_free_running_predictions_follow_a_changed_history(sample_dataset_root):
     policy, pre, _, dataset = build(
         sample_dataset_root, train_horizon_range=(HORIZON, HORIZON), fed_point_noise_m=0.5
     )
-    _train(policy, pre, dataset, steps=120)
-    batch = inference_batch(dataset, INDICES, [HORIZON] * len(INDICES))
-    truth = compose_actions(raw_batch(dataset, INDICES)["action"].float())[:, :HORIZON, :2]
+    _train(policy, pre, dataset, steps=150, indices=OVERFIT_INDICES)
+    batch = inference_batch(dataset, OVERFIT_INDICES, [HORIZON] * len(OVERFIT_INDICES))
+    truth = compose_actions(raw_batch(dataset, OVERFIT_INDICES)["action"].float())[:, :HORIZON, :2]
     predicted = _predict(policy, pre, batch)
     assert (predicted - truth).norm(dim=-1).mean() < 0.35
     faster = dict(batch)
