@@ -150,6 +150,21 @@ def _interval_bars(values: np.ndarray, ci: list | None) -> np.ndarray:
     return np.stack([values - bounds[:, 0], bounds[:, 1] - values])
 
 
+def _curve_panel(ax, curves: dict[str, list[dict]], metric: str, fmt: str, colours: dict) -> None:
+    """One line per method of `metric` against progress, its 95 % interval (`<metric>_ci`) as bars."""
+    labels = set()
+    for name, points in curves.items():
+        points = [p for p in points if p[metric] is not None]
+        if not points:
+            continue
+        x, label = _progress(points)
+        labels.add(label)
+        values = np.array([p[metric] for p in points])
+        yerr = _interval_bars(values, [p[f"{metric}_ci"] for p in points])
+        ax.errorbar(x, values, yerr=yerr, fmt=fmt, color=colours[name], capsize=3, label=name)
+    ax.set_xlabel(" / ".join(sorted(labels)) or "training step")
+
+
 def plot_learning_curves(
     curves: dict[str, list[dict]],
     horizon: int,
@@ -167,34 +182,14 @@ def plot_learning_curves(
         for k, name in enumerate({**curves, **(closed_loop or {})})
     }
     ax = axes[0, 0]
-    labels = set()
-    for name, points in curves.items():
-        points = [p for p in points if p["L2"] is not None]
-        if not points:
-            continue
-        x, label = _progress(points)
-        labels.add(label)
-        l2 = np.array([p["L2"] for p in points])
-        yerr = _interval_bars(l2, [p["L2_ci"] for p in points])
-        ax.errorbar(x, l2, yerr=yerr, fmt="o-", color=colours[name], capsize=3, label=name)
-    ax.set_xlabel(" / ".join(sorted(labels)) or "training step")
+    _curve_panel(ax, curves, "L2", "o-", colours)
     ax.set_ylabel(f"validation L2 at T={horizon} (m)")
     ax.set_title("open loop (validation split)", fontsize=9)
     if closed_loop:
         ax = axes[0, 1]
-        labels = set()
-        for name, points in closed_loop.items():
-            points = [p for p in points if p["success"] is not None]
-            if not points:
-                continue
-            x, label = _progress(points)
-            labels.add(label)
-            success = np.array([p["success"] for p in points])
-            yerr = _interval_bars(success, [p["success_ci"] for p in points])
-            ax.errorbar(x, success, yerr=yerr, fmt="s-", color=colours[name], capsize=3, label=name)
+        _curve_panel(ax, closed_loop, "success", "s-", colours)
         episodes = {p["episodes"] for points in closed_loop.values() for p in points}
         where = ", ".join(closed_loop_tasks or [])
-        ax.set_xlabel(" / ".join(sorted(labels)) or "training step")
         ax.set_ylabel("closed-loop success")
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(f"closed loop, validation seeds ({where}; {'/'.join(map(str, sorted(episodes)))} "
