@@ -10,7 +10,6 @@ shards of each split are then merged with LeRobot's `aggregate_datasets`. The Py
 
 import json
 import logging
-import math
 import shutil
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
@@ -21,6 +20,7 @@ from typing import Any
 from tqdm import tqdm
 
 from lerobot_autotraces.cli import command
+from lerobot_autotraces.setting_ranges import Range, check_fields
 
 from . import output
 from .errors import ConversionError
@@ -57,6 +57,23 @@ class SlurmOptions:
     env_command: str | None = None
     # Quality of service of the jobs.
     qos: str = "normal"
+
+
+# The range of each option that sizes the conversion's output, memory or time.
+CONVERT_RANGES: dict[str, Range] = {
+    "fps": Range(0, 100, low_open=True),
+    "history": Range(0, 64, whole=True),
+    "goal_horizon_s": Range(0, 3600),
+    "workers": Range(1, 256, whole=True),
+    "tasks": Range(1, 1_000_000, whole=True, optional=True),
+    "native_fps": Range(0, 1000, low_open=True, optional=True),
+    "pair_tolerance_s": Range(0, 60),
+    "max_speed_mps": Range(0, 100, low_open=True),
+    "min_segment_frames": Range(1, 1_000_000, whole=True),
+    "seed": Range(0, 2**63 - 1, whole=True),
+}
+# Largest output image side (pixels).
+MAX_IMAGE_SIDE = 4096
 
 
 @dataclass
@@ -131,29 +148,22 @@ class ConvertConfig:
             raise ConversionError(f"--executor must be one of {', '.join(EXECUTORS)}, not {self.executor!r}")
         if self.executor == "slurm" and not self.slurm.partition:
             raise ConversionError("--executor=slurm needs --slurm.partition=<partition>")
-        if self.tasks is not None and self.tasks < 1:
-            raise ConversionError(f"--tasks must be >= 1, not {self.tasks}")
         self.work_dir = None if self.work_dir is None else Path(self.work_dir)
         if self.on_error not in ON_ERROR:
             raise ConversionError(f"--on_error must be skip or fail, not {self.on_error!r}")
-        if not (self.fps > 0 and float(self.fps).is_integer()):
+        check_fields(self, CONVERT_RANGES, prefix="--", error=ConversionError)
+        if not float(self.fps).is_integer():
             raise ConversionError(f"--fps must be a positive whole number (LeRobot's fps), not {self.fps}")
-        if self.native_fps is not None and not (math.isfinite(self.native_fps) and self.native_fps > 0):
-            raise ConversionError(f"--native_fps must be positive, not {self.native_fps}")
-        width, _, height = self.image_size.lower().partition("x")
-        if not (width.isdigit() and height.isdigit() and int(width) > 0 and int(height) > 0):
-            raise ConversionError(f"--image_size must be WIDTHxHEIGHT, e.g. 160x120, not {self.image_size!r}")
+        sides = self.image_size.lower().partition("x")[::2]
+        if not all(side.isdigit() and 0 < int(side) <= MAX_IMAGE_SIDE for side in sides):
+            raise ConversionError(
+                f"--image_size must be WIDTHxHEIGHT with sides in [1, {MAX_IMAGE_SIDE}], e.g. 160x120, "
+                f"not {self.image_size!r}"
+            )
         checks = {
-            "--history must be >= 0": self.history >= 0,
-            "--goal_horizon_s must be >= 0": self.goal_horizon_s >= 0,
             "--test_fraction must be in [0, 1)": 0 <= self.test_fraction < 1,
             "--val_fraction must be in [0, 1)": 0 <= self.val_fraction < 1,
             "--test_fraction + --val_fraction must be < 1": self.test_fraction + self.val_fraction < 1,
-            "--workers must be >= 1": self.workers >= 1,
-            "--pair_tolerance_s must be >= 0": self.pair_tolerance_s >= 0,
-            "--max_speed_mps must be > 0": self.max_speed_mps > 0,
-            "--min_segment_frames must be >= 1": self.min_segment_frames >= 1,
-            f"--seed must be >= 0, not {self.seed}": self.seed >= 0,
         }
         for message, ok in checks.items():
             if not ok:

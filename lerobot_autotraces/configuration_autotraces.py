@@ -10,6 +10,7 @@ from lerobot.configs.types import FeatureType, NormalizationMode
 from .dataset_contract import ACTION_KEY, IMAGE_KEY, NAVIGATION_METADATA, STATE_KEY, read_navigation_metadata
 from .optim import AutoTracesAdamWConfig, CosineWithWarmupRatioSchedulerConfig
 from .point_coordinates import POINT_COORDINATES
+from .setting_ranges import Range, check_fields
 from .trajectory_modes import trajectory_mode
 
 logger = logging.getLogger(__name__)
@@ -18,46 +19,34 @@ DEFAULT_TASK = "Navigate to the goal while respecting the people around you."
 
 # The documented range of every setting that sizes memory or time (checked at construction, so also for
 # a checkpoint's config.json before any weight is allocated).
-SETTING_RANGES: dict[str, tuple[float, float]] = {
-    "history_length": (1, 64),
-    "max_horizon": (1, 100),
-    "inference_horizon": (1, 100),
-    "n_action_steps": (1, 100),
-    "video_frames": (1, 64),
-    "video_frame_stride": (1, 100),
-    "text_decimals": (0, 6),
-    "lora_r": (1, 1024),
-    "lora_alpha": (1, 4096),
-    "lora_dropout": (0.0, 1.0),
-    "point_num_frequencies": (1, 256),
-    "point_max_wavelength": (1e-3, 1e6),
-    "point_min_wavelength": (1e-4, 1e6),
-    "point_encoder_hidden": (1, 16384),
-    "point_head_hidden": (1, 16384),
-    "max_new_tokens": (1, 8192),
-    "max_rationale_tokens": (1, 8192),
-    "frame_feature_cache_size": (0, 1_000_000),
-    "fed_point_noise_m": (0.0, 10.0),
-    "history_dropout": (0.0, 1.0),
-    "free_running_log_every": (0, 1_000_000),
-    "text_loss_weight": (0.0, 1e3),
-    "point_loss_weight": (0.0, 1e3),
-    "optimizer_text_head_lr_scale": (0.0, 1e4),
-    "optimizer_point_modules_lr_scale": (0.0, 1e4),
-    "scheduler_warmup_ratio": (0.0, 1.0),
+SETTING_RANGES: dict[str, Range] = {
+    "history_length": Range(1, 64, whole=True),
+    "max_horizon": Range(1, 100, whole=True),
+    "inference_horizon": Range(1, 100, whole=True),
+    "n_action_steps": Range(1, 100, whole=True),
+    "video_frames": Range(1, 64, whole=True),
+    "video_frame_stride": Range(1, 100, whole=True),
+    "text_decimals": Range(0, 6, whole=True),
+    "lora_r": Range(1, 1024, whole=True),
+    "lora_alpha": Range(1, 4096),
+    "lora_dropout": Range(0.0, 1.0),
+    "point_num_frequencies": Range(1, 256, whole=True),
+    "point_max_wavelength": Range(1e-3, 1e6),
+    "point_min_wavelength": Range(1e-4, 1e6),
+    "point_encoder_hidden": Range(1, 16384, whole=True),
+    "point_head_hidden": Range(1, 16384, whole=True),
+    "max_new_tokens": Range(1, 8192, whole=True, optional=True),  # None: derived from max_horizon
+    "max_rationale_tokens": Range(1, 8192, whole=True),
+    "frame_feature_cache_size": Range(0, 1_000_000, whole=True),
+    "fed_point_noise_m": Range(0.0, 10.0),
+    "history_dropout": Range(0.0, 1.0),
+    "free_running_log_every": Range(0, 1_000_000, whole=True),
+    "text_loss_weight": Range(0.0, 1e3),
+    "point_loss_weight": Range(0.0, 1e3),
+    "optimizer_text_head_lr_scale": Range(0.0, 1e4),
+    "optimizer_point_modules_lr_scale": Range(0.0, 1e4),
+    "scheduler_warmup_ratio": Range(0.0, 1.0),
 }
-# Settings whose None means "derived" (e.g. max_new_tokens from max_horizon).
-OPTIONAL_SETTINGS = {"max_new_tokens"}
-
-
-def check_setting_ranges(values: dict[str, Any], where: str = "") -> None:
-    """Refuse, naming it and its range, the first of `values`' SETTING_RANGES settings out of range."""
-    for name, (low, high) in SETTING_RANGES.items():
-        if name not in values or (values[name] is None and name in OPTIONAL_SETTINGS):
-            continue
-        value = values[name]
-        if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-            raise ValueError(f"{where}{name} must be a number in [{low:g}, {high:g}], got {value!r}.")
 
 
 @PreTrainedConfig.register_subclass("autotraces")
@@ -210,7 +199,7 @@ class AutoTracesConfig(PreTrainedConfig):
 
     def __post_init__(self) -> None:
         super().__post_init__()
-        check_setting_ranges({name: getattr(self, name) for name in SETTING_RANGES})
+        check_fields(self, SETTING_RANGES)
         if self.stage not in (1, 2):
             raise ValueError(f"stage must be 1 (rationale) or 2 (trajectory), got {self.stage}.")
         trajectory_mode(self.trajectory_mode)  # refuses a name no mode has

@@ -27,7 +27,7 @@ from .checkpoint_files import (
     read_checkpoint_config,
     refuse_checkpoint_remote_code,
 )
-from .configuration_autotraces import AutoTracesConfig, apply_dataset_metadata, check_setting_ranges
+from .configuration_autotraces import SETTING_RANGES, AutoTracesConfig, apply_dataset_metadata
 from .dataset_contract import STATE_KEY
 from .frame_buffer import FrameBuffer
 from .frame_features import FrameFeatureCache
@@ -39,6 +39,7 @@ from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
 from .prompt import IGNORE_INDEX
 from .prompt_settings import check_prompt_settings
+from .setting_ranges import check_ranges
 from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
 from .trajectory_modes import trajectory_mode
 
@@ -633,7 +634,7 @@ class AutoTracesPolicy(PreTrainedPolicy):
         file, saved = read_checkpoint_config(
             pretrained_name_or_path, kwargs.get("revision"), kwargs.get("local_files_only", False)
         )
-        check_setting_ranges(saved, where=f"{file}: ")  # before anything is sized by it
+        check_ranges(saved, SETTING_RANGES, prefix=f"{file}: ")  # before anything is sized by it
         # The checkpoint's own weights replace whatever its init_checkpoint would have loaded.
         return super().from_pretrained(pretrained_name_or_path, start_from_init_checkpoint=False, **kwargs)
 

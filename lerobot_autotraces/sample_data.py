@@ -28,10 +28,22 @@ from .dataset_contract import (
     to_frame,
     write_navigation_metadata,
 )
+from .setting_ranges import Range, check_fields
 
 logger = logging.getLogger(__name__)
 # The sample renderer's camera, recorded in meta/navigation.json like a converter's.
 CAMERA = CameraModel(fx=80.0, fy=80.0, cx=IMAGE_SHAPE[1] / 2, cy=IMAGE_SHAPE[0] / 2, height_m=0.5)
+
+
+# The range of each option that sizes the dataset.
+SAMPLE_DATA_RANGES: dict[str, Range] = {
+    "episodes": Range(1, 100_000, whole=True),
+    "frames": Range(1, 100_000, whole=True),
+    "fps": Range(1, 1000, whole=True),
+    "history_length": Range(1, 64, whole=True),
+    "goal_horizon_s": Range(0, 3600),
+    "seed": Range(0, 2**63 - 1, whole=True),
+}
 
 
 @dataclass
@@ -57,20 +69,7 @@ class SampleDataConfig:
 
     def __post_init__(self) -> None:
         """Refuse, naming the option and its range, a value no dataset can be written with."""
-        for name, low, high in (
-            ("episodes", 1, 100_000),
-            ("frames", 1, 100_000),
-            ("fps", 1, 1000),
-            ("history_length", 1, 64),
-            ("seed", 0, 2**63 - 1),
-        ):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-                raise ValueError(f"--{name}={value!r}: give a whole number in [{low}, {high}].")
-        if not (isinstance(self.goal_horizon_s, int | float) and 0 <= self.goal_horizon_s <= 3600):
-            raise ValueError(
-                f"--goal_horizon_s={self.goal_horizon_s!r}: give a number of seconds in [0, 3600]."
-            )
+        check_fields(self, SAMPLE_DATA_RANGES, prefix="--")
 
 
 def arc_path(rng: np.random.Generator, frames: int, dt: float) -> np.ndarray:

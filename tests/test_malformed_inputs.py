@@ -216,7 +216,7 @@ CASES = [
         "batch-size-0",
         "autotraces-eval",
         lambda i, out: [*OPEN_LOOP, f"--dataset.root={i.dataset()}", f"--output_dir={out}", "--batch_size=0"],
-        r"--batch_size=0: give a whole number of at least 1",
+        r"--batch_size must be a whole number in \[1, 4096\], got 0\.",
     ),
     Case(
         "max-samples-0",
@@ -227,7 +227,7 @@ CASES = [
             f"--output_dir={out}",
             "--max_samples=0",
         ],
-        r"--max_samples=0: give a whole number of at least 1",
+        r"--max_samples must be a whole number in \[1, .*\], got 0\.",
     ),
     Case(
         "confidence-above-1",
@@ -250,13 +250,13 @@ CASES = [
         "closed-loop-negative-seed",
         "autotraces-eval",
         lambda i, out: [*CLOSED_LOOP, "--seed=-1", f"--output_dir={out}"],
-        r"--seed=-1: give a whole number in \[0, ",
+        r"--seed must be a whole number in \[0, .*\], got -1\.",
     ),
     Case(
         "closed-loop-batch-0",
         "autotraces-eval",
         lambda i, out: [*CLOSED_LOOP, "--batch_size=0", f"--output_dir={out}"],
-        r"--batch_size=0: give a whole number",
+        r"--batch_size must be a whole number in \[1, 256\], got 0\.",
     ),
     Case(
         "closed-loop-time-limit-1e9",
@@ -370,7 +370,7 @@ CASES = [
         "convert-negative-seed",
         "autotraces-convert",
         lambda i, out: [*CONVERT, f"--raw_dir={i.raw}", f"--output_dir={out}", "--seed=-1"],
-        r"--seed must be >= 0, not -1",
+        r"--seed must be a whole number in \[0, .*\], got -1\.",
         CONVERSION_OUTPUTS,
     ),
     Case(
@@ -429,7 +429,7 @@ CASES = [
             "--openai.base_url=http://127.0.0.1:9/v1",
             "--openai.max_retries=-1",
         ],
-        r"openai\.max_retries must be a number in \[0, 100\], got -1",
+        r"openai\.max_retries must be a whole number in \[0, 100\], got -1",
         (),
     ),
     # autotraces-world and autotraces-sample-data.
@@ -444,14 +444,14 @@ CASES = [
         "world-negative-seed",
         "autotraces-world",
         lambda i, out: [f"--output_dir={out}", "--episodes=1", "--max_duration_s=2", "--seed=-1"],
-        r"--seed=-1: give a whole number >= 0",
+        r"--seed must be a whole number in \[0, .*\], got -1\.",
         ("world_manifest.json",),
     ),
     Case(
         "sample-data-negative-seed",
         "autotraces-sample-data",
         lambda i, out: [f"--output_dir={out}", "--episodes=1", "--frames=3", "--seed=-1"],
-        r"--seed=-1: give a whole number in \[0, ",
+        r"--seed must be a whole number in \[0, .*\], got -1\.",
         ("meta",),
     ),
     Case(

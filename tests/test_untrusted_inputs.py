@@ -296,7 +296,7 @@ def test_a_checkpoint_sizing_memory_beyond_its_range_is_refused_before_allocatin
     tiny_setup, tmp_path, field, value
 ):
     checkpoint = _checkpoint(tiny_setup, tmp_path, **{field: value})
-    with pytest.raises(ValueError, match=rf"{field} must be a number in \[.*\], got {value}"):
+    with pytest.raises(ValueError, match=rf"{field} must be a whole number in \[.*\], got {value}"):
         AutoTracesPolicy.from_pretrained(checkpoint)
     with pytest.raises(Exception) as refused:
         PreTrainedConfig.from_pretrained(checkpoint)  # what --policy.path parses: draccus wraps the error

@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_autotraces.setting_ranges import Range, check_ranges
 from lerobot_autotraces.world.pedestrians import Crowd
 from lerobot_autotraces.world.planner import rollout
 from lerobot_autotraces.world.scenes import FAMILIES, Scene, make_scene
@@ -38,20 +39,16 @@ from .top_down import TopDownView
 
 # The converter's default task text, which policies trained on converted data saw.
 TASK_DESCRIPTION = "Navigate to the goal."
-# (low, high) of each setting that sizes memory or time; `episode_time_s` excludes its low end (0 s).
-ENV_SETTING_RANGES: dict[str, tuple[float, float]] = {
-    "fps": (1, 20),
-    "history_length": (1, 64),
-    "image_width": (8, 4096),
-    "image_height": (8, 4096),
-    "episode_time_s": (0.0, 3600.0),
-    "goal_horizon_s": (0.0, 3600.0),
-    "route_speed_mps": (0.0, 10.0),
+# The range of each setting that sizes memory or time.
+ENV_SETTING_RANGES: dict[str, Range] = {
+    "fps": Range(1, 20, whole=True),
+    "history_length": Range(1, 64, whole=True),
+    "image_width": Range(8, 4096, whole=True),
+    "image_height": Range(8, 4096, whole=True),
+    "episode_time_s": Range(0.0, 3600.0, low_open=True),  # an episode of 0 s has no step
+    "goal_horizon_s": Range(0.0, 3600.0),
+    "route_speed_mps": Range(0.0, 10.0, low_open=True),  # a route speed of 0 puts the goal here
 }
-# Settings whose low end is excluded (an episode of 0 s has no step; a route speed of 0 puts the goal here).
-EXCLUSIVE_LOW = {"episode_time_s", "route_speed_mps"}
-# Settings that must be whole numbers.
-WHOLE_SETTINGS = {"fps", "history_length", "image_width", "image_height"}
 # World steps logged per chunk of the episode log (a 120 s episode at 20 Hz logs 2401).
 LOG_CHUNK_ROWS = 1024
 
@@ -59,17 +56,7 @@ LOG_CHUNK_ROWS = 1024
 def check_env_settings(values: dict[str, Any], where: str = "") -> None:
     """Refuse, in one line naming it and its range, the first of `values`' ENV_SETTING_RANGES settings
     that is out of range, NaN, infinite or (for counts) not a whole number; `where` prefixes the name."""
-    for name, (low, high) in ENV_SETTING_RANGES.items():
-        if name not in values:
-            continue
-        value = values[name]
-        whole = name in WHOLE_SETTINGS
-        number = int if whole else int | float
-        opening = "(" if name in EXCLUSIVE_LOW else "["
-        above_low = value > low if name in EXCLUSIVE_LOW else value >= low
-        if isinstance(value, bool) or not isinstance(value, number) or not (above_low and value <= high):
-            kind = "a whole number" if whole else "a number"
-            raise ValueError(f"{where}{name} must be {kind} in {opening}{low:g}, {high:g}], got {value!r}.")
+    check_ranges(values, ENV_SETTING_RANGES, prefix=where)
 
 
 class _GrowingRows:

@@ -30,7 +30,9 @@ from lerobot.datasets import LeRobotDataset
 
 from ..camera import CameraModel
 from ..cli import command
+from ..configuration_autotraces import SETTING_RANGES
 from ..dataset_contract import read_navigation_metadata
+from ..setting_ranges import Range, check_fields
 from .claims import ClaimSpec, check_claim, check_claims, claims_table
 from .closed_loop_suite import (
     ClosedLoopSpec,
@@ -55,6 +57,14 @@ from .synthetic_data import (
 from .training_runs import resolve_checkpoint_refs, run_files, samples_seen, saved_checkpoints, train_method
 
 logger = logging.getLogger(__name__)
+
+# The range of each suite-wide size (a method's own are its commands').
+SUITE_RANGES: dict[str, Range] = {
+    "batch_size": Range(1, 4096, whole=True),
+    "max_samples": Range(1, 10_000_000, whole=True, optional=True),
+    "learning_curve_samples": Range(1, 10_000_000, whole=True, optional=True),
+    "learning_curve_horizon": SETTING_RANGES["max_horizon"],
+}
 
 
 @dataclass
@@ -191,10 +201,7 @@ def check_suite(cfg: BenchmarkConfig) -> None:
     check_name("suite", cfg.name)
     if Path(cfg.output_dir).exists() and not Path(cfg.output_dir).is_dir():
         raise ValueError(f"output_dir {cfg.output_dir} is a file, not a folder")
-    for name in ("batch_size", "max_samples", "learning_curve_samples"):
-        value = getattr(cfg, name)
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < 1):
-            raise ValueError(f"{name} must be a whole number >= 1, got {value!r}.")
+    check_fields(cfg, SUITE_RANGES)
     check_unique_names("method", [m.name for m in cfg.methods])
     check_unique_names("test set", [t.name for t in cfg.test_datasets])
     for test in cfg.test_datasets:  # OUT/<test>/ holds its report, beside the suite's own folders

@@ -24,7 +24,9 @@ from lerobot.envs.utils import env_to_policy_features
 from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
+from ..envs.configuration_social_nav import MAX_ENVS
 from ..jsonl_log import JsonlLogError, missing_fields, read_log
+from ..setting_ranges import Range, check_ranges
 from ..world.scenes import FAMILIES
 from .closed_loop_drivers import REFERENCES, Driver, PolicyDriver, ReferenceDriver
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
@@ -32,6 +34,16 @@ from .owned_paths import remove_owned
 from .rollout_plots import RolloutPicture, outcome, plot_rollouts
 
 logger = logging.getLogger(__name__)
+# Seeds are the scenes' and gymnasium's: whole numbers in [0, 2**32).
+SEED_LIMIT = 2**32
+# The range of each closed-loop option that sizes its time or memory (the seed's top is SEED_LIMIT less
+# the episodes, checked with them).
+CLOSED_LOOP_RANGES: dict[str, Range] = {
+    "episodes": Range(1, 100_000, whole=True),
+    "batch_size": Range(1, MAX_ENVS, whole=True),
+    "n_action_steps": Range(1, 100, whole=True, optional=True),
+    "max_plots": Range(0, 1000, whole=True),
+}
 
 EPISODES_FILE = "episodes.jsonl"
 # Top-down picture of each episode run (seed_<seed>.npz), from which rollouts.png is drawn.
@@ -146,10 +158,8 @@ def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> lis
 
 
 def check_counts(episodes: object, batch_size: object, where: str = "--") -> None:
-    """Refuse, before anything runs, an episode count or batch that is not a whole number >= 1."""
-    for name, value in (("episodes", episodes), ("batch_size", batch_size)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise EvalError(f"{where}{name}={value!r}: give a whole number of at least 1.")
+    """Refuse, before anything runs, an episode count or batch out of CLOSED_LOOP_RANGES."""
+    check_ranges({"episodes": episodes, "batch_size": batch_size}, CLOSED_LOOP_RANGES, where, EvalError)
 
 
 def _episode_problem(record: dict) -> str | None:

@@ -7,8 +7,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from ..envs.social_nav_env import check_env_settings
+from ..setting_ranges import Range, check_fields
 from .closed_loop import (
     DEFAULT_TASK,
+    SEED_LIMIT,
     TABLE_METRICS,
     cell,
     check_counts,
@@ -24,6 +26,13 @@ from .evaluate import EvalConfig, PolicyRef
 # Paired differences reported against the compared method and the references.
 COMPARED_METRICS = ("success", "collision", "spl")
 REPORT_FILE = "closed_loop.md"
+# The range of each closed-loop suite setting beside those `autotraces-eval` checks (episodes, batch).
+SUITE_CLOSED_LOOP_RANGES: dict[str, Range] = {
+    "seed": Range(0, SEED_LIMIT - 1, whole=True),
+    "learning_curve_seed": Range(0, SEED_LIMIT - 1, whole=True),
+    "trained_episodes": Range(1, 100_000, whole=True, optional=True),
+    "learning_curve_episodes": Range(0, 100_000, whole=True),
+}
 
 
 @dataclass
@@ -137,14 +146,7 @@ def check_closed_loop_spec(
     families = families or closed_loop_families(spec)
     check_counts(spec.episodes, spec.batch_size, where="closed_loop.")
     check_env_settings({"episode_time_s": spec.episode_time_s}, where="closed_loop.")
-    for name in ("seed", "learning_curve_seed"):
-        value = getattr(spec, name)
-        if isinstance(value, bool) or not isinstance(value, int) or value < 0:
-            raise ValueError(f"closed_loop.{name} must be a whole number >= 0, got {value!r}.")
-    for key, least in (("trained_episodes", 1), ("learning_curve_episodes", 0)):
-        value = getattr(spec, key)
-        if value is not None and (isinstance(value, bool) or not isinstance(value, int) or value < least):
-            raise ValueError(f"closed_loop.{key}={value!r}: give a whole number of at least {least}.")
+    check_fields(spec, SUITE_CLOSED_LOOP_RANGES, prefix="closed_loop.")
     episodes = spec.learning_curve_episodes
     if episodes:
         reported = max(episodes_of(spec, families, task) for task in families.tasks)

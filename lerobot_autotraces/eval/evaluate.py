@@ -28,6 +28,7 @@ from tqdm import tqdm
 from ..camera import CameraModel
 from ..checkpoint_files import CheckpointError
 from ..cli import command
+from ..configuration_autotraces import SETTING_RANGES
 from ..dataset_contract import (
     ACTION_KEY,
     NAVIGATION_METADATA,
@@ -35,11 +36,11 @@ from ..dataset_contract import (
     NavigationMetadataError,
     read_navigation_metadata,
 )
-from ..envs.configuration_social_nav import MAX_ENVS
 from ..envs.social_nav_env import check_env_settings
 from ..geometry import compose_actions, split_state
+from ..setting_ranges import Range, check_fields, check_ranges
 from ..world.scenes import FAMILIES
-from .closed_loop import evaluate_closed_loop, evaluate_closed_loop_tasks
+from .closed_loop import CLOSED_LOOP_RANGES, SEED_LIMIT, evaluate_closed_loop, evaluate_closed_loop_tasks
 from .dataset_checks import (
     check_method_history,
     dataset_history,
@@ -67,10 +68,15 @@ logger = logging.getLogger(__name__)
 DEFAULT_HORIZONS = (5, 8, 10)
 LONG_HORIZONS = (12, 15, 18, 20)
 METRICS_FILE = "metrics.json"
-# Most closed-loop episodes one run drives (their seeds are listed up front).
-MAX_EPISODES = 100_000
-# Seeds are the scenes' and gymnasium's: whole numbers in [0, 2**32).
-SEED_LIMIT = 2**32
+# The range of each open-loop option that sizes the evaluation's memory or time; each of --horizons
+# lies in the policy's max_horizon range.
+OPEN_LOOP_RANGES: dict[str, Range] = {
+    "batch_size": Range(1, 4096, whole=True),
+    "num_workers": Range(0, 256, whole=True),
+    "max_samples": Range(1, 10_000_000, whole=True, optional=True),
+    "bootstrap_resamples": Range(0, 1_000_000, whole=True),
+    "sensitivity_samples": Range(0, 100_000, whole=True),
+}
 
 
 @dataclass
@@ -219,18 +225,6 @@ def _spread(arrays: dict[str, np.ndarray], horizons: list[int]) -> dict[str, dic
     return result
 
 
-def _whole(value: object, low: int, name: str, high: int | None = None) -> None:
-    """Refuse `--name=value` unless it is a whole number in [low, high]."""
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int)
-        or value < low
-        or (high is not None and value > high)
-    ):
-        within = f"in [{low}, {high}]" if high is not None else f"of at least {low}"
-        raise EvalError(f"--{name}={value!r}: give a whole number {within}.")
-
-
 def check_output_dir(cfg: EvalConfig) -> None:
     """Refuse an --output_dir that is a file (or lies under one) before anything runs."""
     out = Path(cfg.output_dir)
@@ -245,20 +239,11 @@ def check_output_dir(cfg: EvalConfig) -> None:
 def check_options(cfg: EvalConfig) -> None:
     """Refuse, before anything is read or written, open-loop options no evaluation can run with."""
     check_output_dir(cfg)
-    _whole(cfg.batch_size, 1, "batch_size")
-    _whole(cfg.num_workers, 0, "num_workers")
-    if cfg.max_samples is not None:
-        _whole(cfg.max_samples, 1, "max_samples")
+    check_fields(cfg, OPEN_LOOP_RANGES, "--", EvalError)
     for horizon in cfg.horizons:
-        _whole(horizon, 1, "horizons")
-    _whole(cfg.bootstrap_resamples, 0, "bootstrap_resamples")
+        check_ranges({"horizons": horizon}, {"horizons": SETTING_RANGES["max_horizon"]}, "--", EvalError)
     if not (isinstance(cfg.confidence, int | float) and 0 < cfg.confidence < 1):
         raise EvalError(f"--confidence={cfg.confidence!r}: give a level in (0, 1), e.g. 0.95.")
-    if cfg.sensitivity_samples < 0:
-        raise EvalError(
-            f"--sensitivity_samples={cfg.sensitivity_samples}: give 0 (no input sensitivity) or a positive "
-            "number of samples."
-        )
 
 
 def check_closed_loop_options(cfg: EvalConfig) -> None:
@@ -267,15 +252,13 @@ def check_closed_loop_options(cfg: EvalConfig) -> None:
     check_output_dir(cfg)
     if cfg.task is not None and cfg.task not in FAMILIES:
         raise EvalError(f"--task={cfg.task!r} is not a scene family; choose one of {', '.join(FAMILIES)}.")
-    _whole(cfg.episodes, 1, "episodes", MAX_EPISODES)
-    _whole(cfg.batch_size, 1, "batch_size", MAX_ENVS)
-    _whole(cfg.seed, 0, "seed", SEED_LIMIT - cfg.episodes)
+    check_fields(cfg, CLOSED_LOOP_RANGES, "--", EvalError)
+    seeds = Range(0, SEED_LIMIT - cfg.episodes, whole=True)  # every episode's seed below the limit
+    check_ranges({"seed": cfg.seed}, {"seed": seeds}, "--", EvalError)
     try:
         check_env_settings({"episode_time_s": cfg.episode_time_s}, where="--")
     except ValueError as err:
         raise EvalError(str(err)) from None
-    if cfg.n_action_steps is not None:
-        _whole(cfg.n_action_steps, 1, "n_action_steps")
 
 
 def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:

@@ -33,6 +33,7 @@ from lerobot_autotraces.world.raw_writers import (
 )
 
 from ..cli import command
+from ..setting_ranges import Range, check_fields
 from .recovery import RecoverySettings
 from .render import Camera, Renderer
 from .scenes import FAMILIES, episode_scene
@@ -83,10 +84,27 @@ class WorldError(Exception):
     """Unusable options or output folder; the message says which."""
 
 
+# The range of each option that sizes the recordings, their writing time or the workers.
+WORLD_RANGES: dict[str, Range] = {
+    "episodes": Range(1, 100_000, whole=True),
+    "seed": Range(0, 2**63 - 1, whole=True),
+    "workers": Range(1, 256, whole=True),
+    "camera_fps": Range(0.0, 20.0, low_open=True, optional=True),
+    "max_duration_s": Range(0.0, 3600.0, low_open=True),
+    "jpeg_quality": Range(1, 100, whole=True),
+}
+# Largest image side (pixels): a 4096x4096 frame is 48 MiB before JPEG.
+MAX_IMAGE_SIDE = 4096
+
+
 def _parse_size(text: str) -> tuple[int, int]:
     width, _, height = text.lower().partition("x")
-    if not (width.isdigit() and height.isdigit() and int(width) > 0 and int(height) > 0):
-        raise WorldError(f"--image_size must be WIDTHxHEIGHT, e.g. 640x480, not {text!r}")
+    sides = (width, height)
+    if not all(side.isdigit() and 0 < int(side) <= MAX_IMAGE_SIDE for side in sides):
+        raise WorldError(
+            f"--image_size must be WIDTHxHEIGHT with sides in [1, {MAX_IMAGE_SIDE}], e.g. 640x480, "
+            f"not {text!r}"
+        )
     return int(width), int(height)
 
 
@@ -126,12 +144,7 @@ class WorldConfig:
             raise WorldError(f"--families: unknown {unknown or 'none given'}; known: {', '.join(FAMILIES)}")
         if self.format not in FORMATS:
             raise WorldError(f"--format must be one of {', '.join(FORMATS)}, not {self.format!r}")
-        if self.episodes < 1 or self.workers < 1:
-            raise WorldError("--episodes and --workers must be >= 1")
-        if self.seed < 0:
-            raise WorldError(
-                f"--seed={self.seed}: give a whole number >= 0 (episode k's scene is drawn from it)"
-            )
+        check_fields(self, WORLD_RANGES, prefix="--", error=WorldError)
         if self.twins and self.format != "gnm":
             raise WorldError("--twins applies to --format=gnm only")
         dt = self.simulation().dt_s

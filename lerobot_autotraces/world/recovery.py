@@ -13,10 +13,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..setting_ranges import Range, check_fields
 from .scenes import Scene
 
 # Closest a perturbed start may come to an obstacle (m beyond the robot's radius).
 START_MARGIN_M = 0.15
+
+
+# The range of each recovery setting (a push every 0.001 s or a 1e9 m offset would stall the planner).
+RECOVERY_RANGES: dict[str, Range] = {
+    "start_offset_m": Range(0.0, 5.0),
+    "start_yaw_deg": Range(0.0, 180.0),
+    "push_interval_s": Range(0.0, 600.0),
+    "push_duration_s": Range(0.05, 10.0),
+    "push_turn_rate": Range(0.0, 5.0),
+}
 
 
 @dataclass(frozen=True)
@@ -35,17 +46,7 @@ class RecoverySettings:
     push_turn_rate: float = 0.6
 
     def __post_init__(self) -> None:
-        ranges = {
-            "start_offset_m": (0.0, 5.0),
-            "start_yaw_deg": (0.0, 180.0),
-            "push_interval_s": (0.0, 600.0),
-            "push_duration_s": (0.05, 10.0),
-            "push_turn_rate": (0.0, 5.0),
-        }
-        for name, (low, high) in ranges.items():
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and low <= value <= high):
-                raise ValueError(f"recovery.{name} must be in [{low:g}, {high:g}], got {value!r}.")
+        check_fields(self, RECOVERY_RANGES, prefix="recovery.")
 
     @property
     def active(self) -> bool:

@@ -31,6 +31,7 @@ from typing import Any
 
 import httpx
 
+from ...setting_ranges import Range, check_fields
 from .base import BackendUnusable, Prompt, Reply, SampleFailure
 
 logger = logging.getLogger(__name__)
@@ -68,24 +69,19 @@ class OpenAIConfig:
     max_body_bytes: int = 4 * 2**20
 
     def __post_init__(self) -> None:
-        """Each setting that sizes time or memory within its range (OPENAI_SETTING_RANGES): a negative
-        retry count would retry for ever."""
-        for name, (low, high) in OPENAI_SETTING_RANGES.items():
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not low <= value <= high:
-                raise ValueError(f"openai.{name} must be a number in [{low:g}, {high:g}], got {value!r}.")
-        if self.timeout_s <= 0:
-            raise ValueError(f"openai.timeout_s must be > 0 seconds, got {self.timeout_s!r}.")
+        """Each setting that sizes time or memory within its range: a negative retry count would retry for
+        ever."""
+        check_fields(self, OPENAI_SETTING_RANGES, prefix="openai.")
 
 
-OPENAI_SETTING_RANGES: dict[str, tuple[float, float]] = {
-    "max_tokens": (1, 32768),
-    "temperature": (0.0, 2.0),
-    "timeout_s": (0.0, 3600.0),
-    "max_retries": (0, 100),
-    "backoff_s": (0.0, 600.0),
-    "backoff_max_s": (0.0, 3600.0),
-    "max_body_bytes": (1024, 256 * 2**20),
+OPENAI_SETTING_RANGES: dict[str, Range] = {
+    "max_tokens": Range(1, 32768, whole=True),
+    "temperature": Range(0.0, 2.0),
+    "timeout_s": Range(0.0, 3600.0, low_open=True),
+    "max_retries": Range(0, 100, whole=True),
+    "backoff_s": Range(0.0, 600.0),
+    "backoff_max_s": Range(0.0, 3600.0),
+    "max_body_bytes": Range(1024, 256 * 2**20, whole=True),
 }
 
 

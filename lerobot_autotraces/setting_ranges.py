@@ -1,0 +1,64 @@
+"""Documented ranges of the settings that size memory or time, and the one check every config runs.
+
+A checkpoint's config.json, a suite YAML and a command line are all hostile input: a frame count of 1e6 or
+a retry count of -1 must be refused in one line naming the setting and its range, before anything is
+allocated or started. Each config declares its ranges once, as a `{name: Range}` table, and calls
+`check_ranges` where it is read.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Range:
+    """The values one setting may take."""
+
+    # Smallest value allowed (excluded when `low_open`).
+    low: float
+    # Largest value allowed.
+    high: float
+    # A count: whole numbers only.
+    whole: bool = False
+    # The low end itself is refused (an episode of 0 s has no step).
+    low_open: bool = False
+    # None is allowed and means "derived" or "the default".
+    optional: bool = False
+
+    def holds(self, value: Any) -> bool:
+        if value is None:
+            return self.optional
+        if isinstance(value, bool) or not isinstance(value, int | float):
+            return False
+        if self.whole and not isinstance(value, int):
+            return False
+        above_low = value > self.low if self.low_open else value >= self.low
+        return above_low and value <= self.high  # NaN fails both comparisons, inf the second
+
+    def describe(self) -> str:
+        kind = "a whole number" if self.whole else "a number"
+        return f"{kind} in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
+
+
+def check_ranges(
+    values: Mapping[str, Any],
+    ranges: Mapping[str, Range],
+    prefix: str = "",
+    error: type[Exception] = ValueError,
+) -> None:
+    """Raise `error` naming (with `prefix`) the first of `values`' ranged settings out of its range.
+
+    Settings absent from `values` are not checked (an older checkpoint may lack a newer field)."""
+    for name, allowed in ranges.items():
+        if name in values and not allowed.holds(values[name]):
+            raise error(f"{prefix}{name} must be {allowed.describe()}, got {values[name]!r}.")
+
+
+def check_fields(
+    config: Any, ranges: Mapping[str, Range], prefix: str = "", error: type[Exception] = ValueError
+) -> None:
+    """`check_ranges` on a config object's attributes."""
+    check_ranges({name: getattr(config, name) for name in ranges}, ranges, prefix, error)
