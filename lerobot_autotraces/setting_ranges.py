@@ -40,7 +40,12 @@ class Range:
 
     def describe(self) -> str:
         kind = "a whole number" if self.whole else "a number"
-        return f"{kind} in {'(' if self.low_open else '['}{self.low:g}, {self.high:g}]"
+        return f"{kind} in {'(' if self.low_open else '['}{_number(self.low)}, {_number(self.high)}]"
+
+
+def _number(value: float) -> str:
+    """4294967295 rather than 4.29497e+09, 0.001 and 1e+06 as %g writes them otherwise."""
+    return str(int(value)) if float(value).is_integer() and abs(value) >= 1e6 else f"{value:g}"
 
 
 def check_ranges(

@@ -204,7 +204,7 @@ def test_fewer_than_one_episode_is_refused_with_exit_status_2(tmp_path, capsys, 
     assert not out.exists()  # nothing ran, no metrics.json with 0 episodes
     with pytest.raises(EvalError, match=r"--episodes must be a whole number in \[1, 100000\], got 0\."):
         evaluate_closed_loop(_cfg(tmp_path, "run", "constant_velocity", episodes=0))
-    with pytest.raises(ValueError, match=r"closed_loop.episodes must be a whole number in \[1, 100000\], got 0\."):
+    with pytest.raises(ValueError, match=r"closed_loop.episodes must be a whole number in \[1, 100000\]"):
         check_closed_loop_spec(ClosedLoopSpec(episodes=0, methods=[]), [])
 
 

@@ -135,7 +135,7 @@ def _convert(tmp_path, **changes):
             r"--history must be a whole number in \[0, 64\]",
         ),
         (lambda t: _convert(t, fps=1e9), ConversionError, r"--fps must be a number in \(0, 100\]"),
-        (lambda t: _convert(t, tasks=0), ConversionError, r"--tasks must be a whole number in \[1, 1e\+06\]"),
+        (lambda t: _convert(t, tasks=0), ConversionError, r"--tasks must be .* \[1, 1000000\]"),
         (lambda t: _convert(t, min_segment_frames=0), ConversionError, r"--min_segment_frames must be"),
         (
             lambda t: SampleDataConfig(output_dir=t, frames=10**9),

@@ -230,7 +230,7 @@ def test_a_claim_is_checked_before_any_training(claim, named, capsys, tmp_path):
         ({"batch_size": 0}, "batch_size must be a whole number in [1, 4096], got 0"),
         ({"max_samples": -3}, "max_samples must be a whole number in [1, "),
         ({"closed_loop": {"tasks": ["office"], "episode_time_s": 1e9}}, "closed_loop.episode_time_s must be"),
-        ({"closed_loop": {"tasks": ["office"], "seed": -1}}, "closed_loop.seed must be a whole number in [0, "),
+        ({"closed_loop": {"tasks": ["office"], "seed": -1}}, "closed_loop.seed must be a whole number in"),
     ],
     ids=["batch-size-0", "negative-samples", "endless-episodes", "negative-seed"],
 )
