@@ -477,7 +477,11 @@ def main(cfg: EvalConfig) -> None:
         else:
             _log_closed_loop(evaluate_closed_loop(cfg))
         return
-    metrics = evaluate(cfg)
+    log_open_loop(evaluate(cfg))
+
+
+def log_open_loop(metrics: dict) -> None:
+    """The open-loop report's headline: L2 per T, the spread, the input sensitivity, the comparison."""
     for h, row in metrics["horizons"].items():
         logger.info(
             "T=%s  L2=%s %s  L1=%s  IEAcc=%s  n=%d (%s recordings)",
