@@ -2,10 +2,14 @@
 
 import json
 
+import draccus
 import numpy as np
 import pytest
 import torch
+import yaml
 
+from lerobot_autotraces.eval.benchmark import BenchmarkConfig, run_benchmark
+from lerobot_autotraces.eval.benchmark import main as benchmark_main
 from lerobot_autotraces.eval.state_ceiling import CeilingFitConfig, fit_state_mlp, future_pairs, main
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
@@ -51,7 +55,7 @@ def test_the_ceiling_is_evaluated_like_a_method_and_never_moves_with_the_camera(
         ]
     )
     metrics = json.loads((out / "metrics.json").read_text())
-    assert metrics["policy"] == "ceiling_history_goal" and set(metrics["horizons"]) == {"3", "5"}
+    assert metrics["policy"] == "state_ceiling" and set(metrics["horizons"]) == {"3", "5"}
     moved = metrics["sensitivity"]["horizons"]["5"]
     assert moved["camera"]["displacement"] == 0.0 and moved["history"]["displacement"] > 0.1
     fit = json.loads((out / "fit.json").read_text())
@@ -66,3 +70,62 @@ def test_a_missing_split_is_refused_in_one_line(splits, tmp_path, capsys):
     missing = tmp_path / "nothing"
     assert line == f"autotraces-ceiling: --train.root='{missing}' is no LeRobotDataset (no meta/info.json)."
     assert not (tmp_path / "o").exists()
+
+
+def _ceiling_suite(splits, tmp_path, **changes) -> dict:
+    data = {
+        name: {"name": name, "root": str(splits / name), "repo_id": f"local/{name}"}
+        for name in ("train", "val")
+    }
+    suite = {
+        "name": "ceiling",
+        "output_dir": str(tmp_path / "suite"),
+        "train_dataset": data["train"],
+        "validation_dataset": data["val"],
+        "test_datasets": [{"name": "test", "root": str(splits / "test"), "repo_id": "local/test"}],
+        "horizons": [5],
+        "batch_size": 16,
+        "methods": [
+            {"name": "ceiling", "baseline": "state_ceiling"},
+            {"name": "constant_velocity", "baseline": "constant_velocity"},
+        ],
+        "claims": [{"better": "ceiling", "worse": "constant_velocity", "metric": "L2"}],
+    }
+    return suite | changes
+
+
+def test_a_suite_fits_the_ceiling_on_its_train_split_and_reuses_the_evaluation(splits, tmp_path, caplog):
+    path = tmp_path / "suite.yaml"
+    path.write_text(yaml.safe_dump(_ceiling_suite(splits, tmp_path)))
+    with caplog.at_level("INFO"):
+        results = run_benchmark(draccus.parse(BenchmarkConfig, args=[f"--config_path={path}"]))
+    assert "ceiling: fitted on" in caplog.text
+    assert [row["policy"] for row in results["test"]] == ["ceiling", "constant_velocity"]
+    key = json.loads((tmp_path / "suite" / "eval" / "test" / "ceiling" / "evaluation_key.json").read_text())
+    assert set(key["fitted_on"]) == {"train", "validation"}  # a refit on other data is not reused
+    caplog.clear()
+    with caplog.at_level("INFO"):
+        run_benchmark(draccus.parse(BenchmarkConfig, args=[f"--config_path={path}"]))
+    assert "fitted on" not in caplog.text  # the finished evaluation is reused, nothing fitted again
+
+
+@pytest.mark.parametrize(
+    ("changes", "named"),
+    [
+        (
+            {"validation_dataset": None},
+            "baseline state_ceiling is fitted on train_dataset and validation_dataset",
+        ),
+        ({"methods": [{"name": "m", "baseline": "oracle"}]}, "unknown baseline 'oracle'"),
+    ],
+    ids=["no-validation-split", "unknown-baseline"],
+)
+def test_a_suite_the_ceiling_cannot_be_fitted_in_is_refused_before_anything_runs(
+    splits, tmp_path, capsys, changes, named
+):
+    suite = _ceiling_suite(splits, tmp_path, claims=[], **changes)
+    path = tmp_path / "suite.yaml"
+    path.write_text(yaml.safe_dump(suite))
+    line = refusal(capsys, benchmark_main, [f"--config_path={path}"])
+    assert named in line, line
+    assert not (tmp_path / "suite").exists()

@@ -33,6 +33,7 @@ from ..cli import command
 from ..configuration_autotraces import SETTING_RANGES
 from ..dataset_contract import read_navigation_metadata
 from ..setting_ranges import Range, check_fields
+from .baselines import BASELINES
 from .claims import ClaimSpec, check_claim, check_claims, claims_table
 from .closed_loop_suite import (
     ClosedLoopSpec,
@@ -48,6 +49,7 @@ from .owned_paths import check_name, check_owned, check_unique_names, remove_own
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
 from .report import write_tables
+from .state_ceiling import CEILING, CeilingFitConfig, fit_ceiling
 from .synthetic_data import (
     SyntheticDataSpec,
     planned_scene_seeds,
@@ -81,7 +83,8 @@ class DatasetSpec:
 class MethodSpec:
     # Name shown in tables and plots.
     name: str
-    # A built-in baseline (constant_velocity, goal_line): nothing to train.
+    # A built-in baseline (constant_velocity, goal_line): nothing to train; or `state_ceiling`, the
+    # history-and-goal MLP fitted on train_dataset (best validation_dataset point, seconds on a CPU).
     baseline: str | None = None
     # An existing checkpoint (directory or hub id): nothing to train.
     checkpoint: str | None = None
@@ -210,6 +213,18 @@ def check_suite(cfg: BenchmarkConfig) -> None:
                 f"test set name {test.name!r} is taken by the suite's own {test.name} under output_dir; "
                 f"choose another (taken: {sorted(SUITE_ENTRIES)})"
             )
+    for method in cfg.methods:
+        if method.baseline is not None and method.baseline not in (*BASELINES, CEILING):
+            raise ValueError(
+                f"method {method.name}: unknown baseline {method.baseline!r}; choose one of "
+                f"{sorted([*BASELINES, CEILING])}"
+            )
+        missing = cfg.train_dataset is None or cfg.validation_dataset is None
+        if method.baseline == CEILING and cfg.synthetic is None and missing:
+            raise ValueError(
+                f"method {method.name}: baseline {CEILING} is fitted on train_dataset and "
+                "validation_dataset; the suite names no such pair"
+            )
     evaluated = [m.name for m in cfg.methods if m.evaluate]
     check_claims(cfg.claims, evaluated)
     if cfg.closed_loop is not None:
@@ -278,9 +293,11 @@ def _dataset_fingerprint(root: Path) -> str:
 def _evaluation_key(
     checkpoint: Path | None, baseline: str | None, dataset: "DatasetSpec", horizons: list[int],
     max_samples: int | None, overrides: dict | None, sensitivity_samples: int | None,
+    fitted_on: dict | None = None,
 ) -> dict:  # fmt: skip
-    """What decides an evaluation's numbers: the method (checkpoint files or baseline), the dataset and its
-    fingerprint, the samples, horizons and overrides."""
+    """What decides an evaluation's numbers: the method (checkpoint files or baseline, and for a fitted
+    baseline the datasets it was fitted on), the dataset and its fingerprint, the samples, horizons and
+    overrides."""
     weights = sorted(Path(checkpoint).glob("*.safetensors")) if checkpoint else []
     return {
         "checkpoint": str(Path(checkpoint).resolve()) if checkpoint else None,
@@ -292,6 +309,7 @@ def _evaluation_key(
         "horizons": sorted(int(h) for h in horizons),
         "policy_overrides": dict(overrides or {}),
         "sensitivity_samples": sensitivity_samples,
+        "fitted_on": fitted_on,
     }
 
 
@@ -327,6 +345,7 @@ def _evaluate_once(
     overrides: dict | None = None,
     root: Path | None = None,
     sensitivity_samples: int | None = None,
+    fitted_on: dict | None = None,
 ) -> dict:
     """The metrics of one method on one dataset: reused when complete, else (re)computed (an incomplete
     evaluation is removed first, only if it lies inside `root`, default the suite's eval/); the input
@@ -334,7 +353,7 @@ def _evaluate_once(
     root = _eval_root(cfg) if root is None else root
     check_owned(out, root)
     key = _evaluation_key(
-        checkpoint, baseline, dataset, horizons, max_samples, overrides, sensitivity_samples
+        checkpoint, baseline, dataset, horizons, max_samples, overrides, sensitivity_samples, fitted_on
     )
     finished = _finished_evaluation(out, key, name)
     if finished is not None:
@@ -344,7 +363,7 @@ def _evaluate_once(
         remove_owned(out, root)
     eval_cfg = EvalConfig(
         policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
-        baseline=baseline,
+        baseline=None if fitted_on else baseline,
         dataset=DatasetRef(root=dataset.root, repo_id=dataset.repo_id),
         output_dir=str(out),
         horizons=list(horizons),
@@ -369,13 +388,23 @@ def evaluate_method(
     predictor: Predictor | None = None
     horizons = list(method.horizons or cfg.horizons)
     overrides = method.eval_policy_overrides
+    fitted_on = _ceiling_data(cfg) if method.baseline == CEILING else None
     results = []
     for test in tests:
         out = _eval_root(cfg) / test.name / method.name
-        key = _evaluation_key(checkpoint, method.baseline, test, horizons, cfg.max_samples, overrides, None)
+        key = _evaluation_key(
+            checkpoint, method.baseline, test, horizons, cfg.max_samples, overrides, None, fitted_on
+        )
         unfinished = _finished_evaluation(out, key, method.name) is None
         if predictor is None and checkpoint is not None and unfinished:
             predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code, overrides=overrides)
+        if predictor is None and fitted_on is not None and unfinished:
+            train, val = (
+                DatasetRef(root=d.root, repo_id=d.repo_id)
+                for d in (cfg.train_dataset, cfg.validation_dataset)
+            )
+            predictor, fit = fit_ceiling(train, val, max(horizons), CeilingFitConfig(), method.name)
+            logger.info("%s: fitted on %d train samples", method.name, fit["train_samples"])
         results.append(
             _evaluate_once(
                 method.name,
@@ -388,9 +417,18 @@ def evaluate_method(
                 cfg.max_samples,
                 cfg,
                 overrides,
+                fitted_on=fitted_on,
             )
         )
     return results
+
+
+def _ceiling_data(cfg: BenchmarkConfig) -> dict:
+    """The datasets the state ceiling is fitted on, as its evaluation key records them."""
+    return {
+        role: {"root": str(Path(d.root).resolve()), "fingerprint": _dataset_fingerprint(Path(d.root))}
+        for role, d in (("train", cfg.train_dataset), ("validation", cfg.validation_dataset))
+    }
 
 
 def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> list[dict]:

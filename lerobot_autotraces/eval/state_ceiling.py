@@ -30,6 +30,9 @@ from .predictors import HorizonPrediction, Predictor
 
 logger = logging.getLogger(__name__)
 
+# The suite baseline name (`baseline: state_ceiling`) and the default method name.
+CEILING = "state_ceiling"
+
 
 @dataclass
 class CeilingFitConfig:
@@ -141,7 +144,7 @@ def fit_state_mlp(
 class StateCeilingPredictor(Predictor):
     """The fitted MLP as an evaluated method: reads `observation.state`, nothing else."""
 
-    def __init__(self, model: StateMLP, history_length: int, name: str = "ceiling_history_goal"):
+    def __init__(self, model: StateMLP, history_length: int, name: str = CEILING):
         self.model, self.name = model, name
         self.history_length = history_length
         self.state_width = 2 * history_length + 2
@@ -160,6 +163,25 @@ class StateCeilingPredictor(Predictor):
         }
 
 
+def fit_ceiling(
+    train: DatasetRef, validation: DatasetRef, horizon: int, cfg: CeilingFitConfig, name: str = CEILING
+) -> tuple[StateCeilingPredictor, dict]:
+    """The fitted predictor and what its fit saw (samples, settings, validation curve)."""
+    train_pairs = future_pairs(train.root, train.repo_id, horizon)
+    val_pairs = future_pairs(validation.root, validation.repo_id, horizon)
+    width = train_pairs[0].shape[1]
+    if width % 2 or val_pairs[0].shape[1] != width:
+        raise EvalError(f"{train.root} and {validation.root} hold states of other widths.")
+    model, curve = fit_state_mlp(train_pairs, val_pairs, cfg)
+    fit = {
+        "train_samples": len(train_pairs[0]),
+        "validation_samples": len(val_pairs[0]),
+        "fit": asdict(cfg),
+        "curve": curve,
+    }
+    return StateCeilingPredictor(model, (width - 2) // 2, name), fit
+
+
 @dataclass
 class CeilingConfig:
     # Recordings the MLP is fitted on (the train split the learned methods were trained on).
@@ -175,7 +197,7 @@ class CeilingConfig:
     # Evaluate at most this many samples, spread evenly (the same as a compared evaluation's).
     max_samples: int | None = None
     # Name shown in tables and plots.
-    name: str = "ceiling_history_goal"
+    name: str = CEILING
     # Another autotraces-eval output folder of the same samples: paired differences against that method.
     compare_to: str | None = None
     # Samples re-predicted with the camera, history and goal withheld (the camera never moves it).
@@ -203,23 +225,11 @@ def main(cfg: CeilingConfig) -> None:
         if not (Path(ref.root) / "meta" / "info.json").is_file():
             raise EvalError(f"--{option}.root={ref.root!r} is no LeRobotDataset (no meta/info.json).")
     check_options(eval_cfg := _eval_config(cfg))
-    horizon = max(cfg.horizons)
-    train = future_pairs(cfg.train.root, cfg.train.repo_id, horizon)
-    val = future_pairs(cfg.validation.root, cfg.validation.repo_id, horizon)
-    width = train[0].shape[1]
-    if (width - 2) % 2 or val[0].shape[1] != width:
-        raise EvalError(f"{cfg.train.root} and {cfg.validation.root} hold states of other widths.")
-    model, curve = fit_state_mlp(train, val, cfg.fit)
+    predictor, fit = fit_ceiling(cfg.train, cfg.validation, max(cfg.horizons), cfg.fit, cfg.name)
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
-    fit = {
-        "train_samples": len(train[0]),
-        "validation_samples": len(val[0]),
-        "fit": asdict(cfg.fit),
-        "curve": curve,
-    }
     write_atomic(out / "fit.json", json.dumps(fit, indent=2))
-    log_open_loop(evaluate(eval_cfg, predictor=StateCeilingPredictor(model, (width - 2) // 2, cfg.name)))
+    log_open_loop(evaluate(eval_cfg, predictor=predictor))
 
 
 if __name__ == "__main__":
