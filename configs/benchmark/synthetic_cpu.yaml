@@ -81,6 +81,8 @@ methods:
     baseline: constant_velocity
   - name: goal_line
     baseline: goal_line
+  - name: state_ceiling                # an MLP on history and goal only, fitted on the train split in seconds
+    baseline: state_ceiling            # (best validation point): what the inputs without vision allow
 claims:
   - {better: autotraces-point, worse: llava-video-text, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: llava-video-text, metric: IEAcc, source: paper Table 1}
@@ -90,6 +92,7 @@ claims:
   - {better: autotraces-point, worse: diffusion, metric: L2, source: paper Table 1}
   - {better: autotraces-point, worse: constant_velocity, metric: L2, source: baseline}
   - {better: autotraces-point, worse: goal_line, metric: L2, source: baseline}
+  - {better: autotraces-point, worse: state_ceiling, metric: L2, source: what history and goal allow}
 # Closed loop: every family the world trains on (corridor, plaza, street: 8 seeded episodes each) and the
 # held-out `office` (16), each its own block of seeds from 1000, the same for every method and reference
 # within a family (none is a recording's scene seed: checked before training); every policy executes 5 of
