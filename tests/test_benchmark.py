@@ -83,6 +83,7 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
     curve = summary["learning_curves"]["autotraces-point"]
     assert [point["step"] for point in curve] == [1, 2] and all(p["L2"] is not None for p in curve)
     assert [point["samples"] for point in curve] == [2, 4]  # steps x batch size 2
+    assert all(p["spread_ratio"] is not None and p["spread_ratio"] >= 0 for p in curve)  # mean path shows
     assert (tmp_path / "learning_curve.png").stat().st_size > 5_000
     # The closed-loop learning curve of the same run's checkpoints, on validation seeds of its own.
     closed_curve = summary["closed_loop_learning_curves"]["autotraces-point"]

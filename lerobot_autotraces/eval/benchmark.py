@@ -432,7 +432,9 @@ def _ceiling_data(cfg: BenchmarkConfig) -> dict:
 
 
 def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> list[dict]:
-    """Validation L2 at `learning_curve_horizon` of every checkpoint the run saved."""
+    """Validation L2 at `learning_curve_horizon` of every checkpoint the run saved, and the spread of its
+    predictions there over the truth's (a curve whose L2 falls while the spread stays near 0 is learning
+    the mean path)."""
     if cfg.validation_dataset is None:
         raise ValueError(
             f"{method.name} asks for a learning curve but the suite names no validation_dataset."
@@ -455,6 +457,7 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
             sensitivity_samples=0,  # a learning curve's points need L2 only
         )
         row = metrics["horizons"][str(cfg.learning_curve_horizon)]
+        spread = metrics.get("spread", {}).get(str(cfg.learning_curve_horizon), {})
         points.append(
             {
                 "step": step,
@@ -462,6 +465,7 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
                 "L2": row["L2"],
                 "L2_ci": row.get("L2_ci"),
                 "IEAcc": row["IEAcc"],
+                "spread_ratio": spread.get("ratio"),
             }
         )
     return points
