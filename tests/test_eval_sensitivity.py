@@ -146,6 +146,6 @@ def test_sensitivity_samples_zero_disables_and_negative_is_refused(sample_datase
     metrics = _eval(sample_dataset_root, tmp_path, sensitivity_samples=0, horizons=[5])
     assert metrics["sensitivity"] is None and metrics["spread"]["5"]["n"] > 0
     assert "not measured (--sensitivity_samples=0)" in (tmp_path / "metrics.md").read_text()
-    with pytest.raises(EvalError, match="sensitivity_samples=-1"):
+    with pytest.raises(EvalError, match=r"--sensitivity_samples must be .* in \[0, 100000\], got -1\."):
         _eval(sample_dataset_root, tmp_path / "refused", sensitivity_samples=-1)
     assert not (tmp_path / "refused").exists()
