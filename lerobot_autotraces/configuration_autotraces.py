@@ -40,6 +40,7 @@ SETTING_RANGES: dict[str, Range] = {
     "frame_feature_cache_size": Range(0, 1_000_000, whole=True),
     "fed_point_noise_m": Range(0.0, 10.0),
     "history_dropout": Range(0.0, 1.0),
+    "camera_dropout": Range(0.0, 1.0),
     "free_running_log_every": Range(0, 1_000_000, whole=True),
     "text_loss_weight": Range(0.0, 1e3),
     "point_loss_weight": Range(0.0, 1e3),
@@ -150,6 +151,9 @@ class AutoTracesConfig(PreTrainedConfig):
     # Probability, per stage-2 training sample, of feeding the past waypoints as zeros (standing still), so
     # the answer cannot rest on extrapolating the history alone (ChauffeurNet's past-motion dropout).
     history_dropout: float = 0.0
+    # Probability, per stage-2 training sample, of feeding every frame of its clip as its own mean colour
+    # (the evaluation's camera-withheld input), so the answer cannot rest on recognising the recording.
+    camera_dropout: float = 0.0
     # Every this many stage-2 training steps, also decode the batch's questions greedily and log the
     # free-running waypoint error `point_l2_free` beside the teacher-forced `point_l2_teacher` (0 = never).
     free_running_log_every: int = 10

@@ -13,6 +13,13 @@ import torch
 from torch import Tensor
 
 
+def mean_colour_frames(images: Tensor) -> Tensor:
+    """(..., C, H, W) images, each replaced by its own mean colour per channel: the neutral camera that
+    camera dropout trains on and the evaluation's camera-withheld input feeds."""
+    mean = images.float().mean(dim=(-2, -1), keepdim=True).to(images.dtype)
+    return mean.expand_as(images).contiguous()
+
+
 class FrameFeatureCache:
     """Least-recently-used map from a frame's pixels to its (tokens, width) features."""
 

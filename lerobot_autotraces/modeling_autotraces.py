@@ -30,7 +30,7 @@ from .checkpoint_files import (
 from .configuration_autotraces import SETTING_RANGES, AutoTracesConfig, apply_dataset_metadata
 from .dataset_contract import STATE_KEY
 from .frame_buffer import FrameBuffer
-from .frame_features import FrameFeatureCache
+from .frame_features import FrameFeatureCache, mean_colour_frames
 from .generation import GeneratedSequences, TrajectoryPrediction, generate
 from .geometry import waypoints_to_actions
 from .inference_speedups import convert_for_inference, lossy_options
@@ -366,9 +366,12 @@ class AutoTracesPolicy(PreTrainedPolicy):
 
     def forward(self, batch: dict, reduction: str = "mean") -> tuple[Tensor, dict]:
         """Stage 2: CE on answer tokens + L1 on waypoints (eq. 4); stage 1: CE on the rationale."""
-        inputs = self._rationale_inputs(batch) if self.config.stage == 1 else self._model_inputs(batch)
-        if self.training and self.config.stage == 2:
-            inputs = self._perturbed_fed_points(inputs)
+        if self.config.stage == 1:
+            inputs = self._rationale_inputs(batch)
+        elif self.training:
+            inputs = self._perturbed_fed_points(self._model_inputs(self._with_camera_dropout(batch)))
+        else:
+            inputs = self._model_inputs(batch)
         hidden = self.hidden_states(inputs)
         labels = inputs["labels"]
         shifted = labels[:, 1:]
@@ -468,6 +471,23 @@ class AutoTracesPolicy(PreTrainedPolicy):
             dropped = torch.rand(values.shape[0], 1, device=values.device) < cfg.history_dropout
             values = torch.where((history & dropped)[..., None], torch.zeros_like(values), values)
         return {**inputs, "point_values": values}
+
+    def _with_camera_dropout(self, batch: dict) -> dict:
+        """Training-time camera dropout: some samples see every frame as its own mean colour.
+
+        With few recordings the frames identify the drive and the model recalls its path instead of reading
+        the history and the goal; a sample without the scene must be answered from them.
+        """
+        rate = self.config.camera_dropout
+        video = batch.get(self.config.video_key)
+        if rate <= 0 or video is None:
+            return batch
+        dropped = torch.rand(video.shape[0], device=video.device) < rate
+        if not bool(dropped.any()):
+            return batch
+        shape = (-1,) + (1,) * (video.dim() - 1)
+        withheld = torch.where(dropped.view(shape), mean_colour_frames(video), video)
+        return {**batch, self.config.video_key: withheld}
 
     def wrap_with_peft(self, peft_config=None, peft_cli_overrides: dict | None = None):
         """AutoTraces applies LoRA itself (language model, new token rows, heads): say where to set it."""

@@ -10,7 +10,8 @@ import yaml
 
 from lerobot_autotraces.eval.benchmark import BenchmarkConfig, run_benchmark
 from lerobot_autotraces.eval.benchmark import main as benchmark_main
-from lerobot_autotraces.eval.state_ceiling import CeilingFitConfig, fit_state_mlp, future_pairs, main
+from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, fit_state_mlp, future_pairs
+from lerobot_autotraces.eval.state_ceiling import main
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
 from .refusals import refusal
@@ -29,8 +30,8 @@ def splits(tmp_path_factory):
 
 
 def test_the_fit_learns_the_future_from_the_history_and_keeps_its_best_validation_point(splits):
-    train = future_pairs(str(splits / "train"), "local/train", 5)
-    val = future_pairs(str(splits / "val"), "local/val", 5)
+    train = future_pairs(str(splits / "train"), "local/train", 5)[:2]
+    val = future_pairs(str(splits / "val"), "local/val", 5)[:2]
     assert train[0].shape == (24 * (20 - 5 + 1), 2 * 8 + 2) and train[1].shape[1:] == (5, 2)
     model, curve = fit_state_mlp(train, val, CeilingFitConfig(steps=600, validate_every=100, hidden=64))
     mean_path = np.linalg.norm(val[1] - train[1].mean(0), axis=-1).mean()  # what ignoring the input scores

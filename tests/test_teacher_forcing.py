@@ -1,4 +1,5 @@
-"""Stage 2 teaches the answer to depend on the context: noisy fed points, history dropout, both errors."""
+"""Stage 2 teaches the answer to depend on the context: noisy fed points, history and camera dropout, both
+errors."""
 
 import pytest
 import torch
@@ -46,6 +47,20 @@ def test_noise_reaches_only_the_fed_answer_points_and_dropout_only_the_history(s
     assert torch.equal(after[history], torch.zeros_like(after[history]))
     assert torch.equal(before[goal], after[goal]) and int(goal.sum()) == len(INDICES)
     assert torch.equal(inputs["point_targets"], perturbed["point_targets"])  # targets stay exact
+
+
+def test_camera_dropout_feeds_every_frame_as_its_mean_colour(sample_dataset_root):
+    policy, pre, _, dataset = build(sample_dataset_root, camera_dropout=1.0)
+    batch = pre(raw_batch(dataset, INDICES))
+    key = policy.config.video_key
+    policy.train()
+    withheld = policy._with_camera_dropout(batch)[key]
+    assert withheld.shape == batch[key].shape and not torch.equal(withheld, batch[key])
+    colours = withheld.flatten(-2)
+    assert torch.equal(colours, colours[..., :1].expand_as(colours))  # one colour per frame and channel
+    torch.testing.assert_close(colours[..., 0], batch[key].mean(dim=(-2, -1)))
+    policy.config.camera_dropout = 0.0
+    assert policy._with_camera_dropout(batch) is batch
 
 
 def test_the_training_log_reports_teacher_forced_and_free_running_error(sample_dataset_root):

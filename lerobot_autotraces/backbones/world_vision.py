@@ -65,7 +65,7 @@ class VisionPretrainingConfig:
     seed: int = 0
 
 
-def _visible_column_angles(raw_format: str, robot: str, crop_width: float) -> np.ndarray:
+def visible_column_angles(raw_format: str, robot: str, crop_width: float) -> np.ndarray:
     """Ray angles (left positive) of `COLUMNS` column centres of the contract frame's central `crop_width`
     pixels (what the backbone's processor keeps of the 160-wide frame)."""
     camera = format_camera(raw_format, robot, RENDER_SIZE[raw_format])
@@ -150,7 +150,7 @@ def render_corpus(cfg: VisionPretrainingConfig, crop_width: float) -> tuple[np.n
         radii = np.array([p.radius for p in scene.pedestrians])
         raw_format, robot = CAMERAS[index % len(CAMERAS)]
         renderer = Renderer(scene, format_camera(raw_format, robot, RENDER_SIZE[raw_format]))
-        angles = _visible_column_angles(raw_format, robot, crop_width)
+        angles = visible_column_angles(raw_format, robot, crop_width)
         for _ in range(cfg.poses_per_scene):
             pose, people, headings = _sample_view(scene, rng)
             image = renderer.render(pose, people, headings)

@@ -34,6 +34,7 @@ from ..configuration_autotraces import SETTING_RANGES
 from ..dataset_contract import read_navigation_metadata
 from ..setting_ranges import Range, check_fields
 from .baselines import BASELINES
+from .ceiling_fit import CeilingFitConfig
 from .claims import ClaimSpec, check_claim, check_claims, claims_table
 from .closed_loop_suite import (
     ClosedLoopSpec,
@@ -48,8 +49,9 @@ from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate, write_atomic
 from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
+from .privileged_ceiling import PRIVILEGED, PrivilegedCeiling, fit_privileged_ceiling
 from .report import write_tables
-from .state_ceiling import CEILING, CeilingFitConfig, fit_ceiling
+from .state_ceiling import CEILING, fit_ceiling
 from .synthetic_data import (
     SyntheticDataSpec,
     planned_scene_seeds,
@@ -59,6 +61,8 @@ from .synthetic_data import (
 from .training_runs import resolve_checkpoint_refs, run_files, samples_seen, saved_checkpoints, train_method
 
 logger = logging.getLogger(__name__)
+# The fitted baselines: trained on the suite's train_dataset, kept at their best validation_dataset point.
+CEILINGS = (CEILING, PRIVILEGED)
 
 # The range of each suite-wide size (a method's own are its commands').
 SUITE_RANGES: dict[str, Range] = {
@@ -84,7 +88,8 @@ class MethodSpec:
     # Name shown in tables and plots.
     name: str
     # A built-in baseline (constant_velocity, goal_line): nothing to train; or `state_ceiling`, the
-    # history-and-goal MLP fitted on train_dataset (best validation_dataset point, seconds on a CPU).
+    # history-and-goal MLP fitted on train_dataset (best validation_dataset point, seconds on a CPU), or
+    # `privileged_ceiling`, the same MLP also fed the simulator's perception (autotraces-world data only).
     baseline: str | None = None
     # An existing checkpoint (directory or hub id): nothing to train.
     checkpoint: str | None = None
@@ -214,15 +219,15 @@ def check_suite(cfg: BenchmarkConfig) -> None:
                 f"choose another (taken: {sorted(SUITE_ENTRIES)})"
             )
     for method in cfg.methods:
-        if method.baseline is not None and method.baseline not in (*BASELINES, CEILING):
+        if method.baseline is not None and method.baseline not in (*BASELINES, *CEILINGS):
             raise ValueError(
                 f"method {method.name}: unknown baseline {method.baseline!r}; choose one of "
-                f"{sorted([*BASELINES, CEILING])}"
+                f"{sorted([*BASELINES, *CEILINGS])}"
             )
         missing = cfg.train_dataset is None or cfg.validation_dataset is None
-        if method.baseline == CEILING and cfg.synthetic is None and missing:
+        if method.baseline in CEILINGS and cfg.synthetic is None and missing:
             raise ValueError(
-                f"method {method.name}: baseline {CEILING} is fitted on train_dataset and "
+                f"method {method.name}: baseline {method.baseline} is fitted on train_dataset and "
                 "validation_dataset; the suite names no such pair"
             )
     evaluated = [m.name for m in cfg.methods if m.evaluate]
@@ -388,7 +393,8 @@ def evaluate_method(
     predictor: Predictor | None = None
     horizons = list(method.horizons or cfg.horizons)
     overrides = method.eval_policy_overrides
-    fitted_on = _ceiling_data(cfg) if method.baseline == CEILING else None
+    fitted_on = _ceiling_data(cfg) if method.baseline in CEILINGS else None
+    privileged: PrivilegedCeiling | None = None
     results = []
     for test in tests:
         out = _eval_root(cfg) / test.name / method.name
@@ -398,13 +404,19 @@ def evaluate_method(
         unfinished = _finished_evaluation(out, key, method.name) is None
         if predictor is None and checkpoint is not None and unfinished:
             predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code, overrides=overrides)
-        if predictor is None and fitted_on is not None and unfinished:
-            train, val = (
-                DatasetRef(root=d.root, repo_id=d.repo_id)
-                for d in (cfg.train_dataset, cfg.validation_dataset)
-            )
+        train, val = (
+            DatasetRef(root=d.root, repo_id=d.repo_id) for d in (cfg.train_dataset, cfg.validation_dataset)
+        )
+        if predictor is None and method.baseline == CEILING and unfinished:
             predictor, fit = fit_ceiling(train, val, max(horizons), CeilingFitConfig(), method.name)
             logger.info("%s: fitted on %d train samples", method.name, fit["train_samples"])
+        if method.baseline == PRIVILEGED and unfinished:  # its perception is looked up per test set
+            if privileged is None:
+                privileged = fit_privileged_ceiling(
+                    train, val, max(horizons), CeilingFitConfig(), method.name
+                )
+                logger.info("%s: fitted on %d train samples", method.name, privileged.fit["train_samples"])
+            predictor = privileged.predictor(DatasetRef(root=test.root, repo_id=test.repo_id))
         results.append(
             _evaluate_once(
                 method.name,
@@ -424,7 +436,7 @@ def evaluate_method(
 
 
 def _ceiling_data(cfg: BenchmarkConfig) -> dict:
-    """The datasets the state ceiling is fitted on, as its evaluation key records them."""
+    """The datasets a ceiling is fitted on, as its evaluation key records them."""
     return {
         role: {"root": str(Path(d.root).resolve()), "fingerprint": _dataset_fingerprint(Path(d.root))}
         for role, d in (("train", cfg.train_dataset), ("validation", cfg.validation_dataset))

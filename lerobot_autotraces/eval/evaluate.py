@@ -16,6 +16,7 @@ import logging
 import os
 import time
 from dataclasses import asdict, dataclass, field
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -205,14 +206,17 @@ def _check_same_samples(other: Path, frames: np.ndarray) -> None:
         )
 
 
-def _batch_inputs(batch: dict) -> tuple[np.ndarray, np.ndarray, dict]:
-    """(truth (B, T_max, 2), real future steps (B,), observation): what a method is handed, and scored on."""
+def _batch_inputs(batch: dict, with_index: bool = False) -> tuple[np.ndarray, np.ndarray, dict]:
+    """(truth (B, T_max, 2), real future steps (B,), observation): what a method is handed (with the frames'
+    dataset `index` when it reads them), and scored on."""
     truth = compose_actions(batch[ACTION_KEY].float())[..., :2].numpy()
     valid = (~batch["action_is_pad"].bool()).long().cumprod(dim=1).sum(dim=1).numpy()
     observation = {
         k: v for k, v in batch.items() if k.startswith("observation.") and not k.endswith("_is_pad")
     }
     observation["task"] = batch.get("task")
+    if with_index:
+        observation["index"] = batch["index"]
     return truth, valid, observation
 
 
@@ -333,7 +337,7 @@ def evaluate(cfg: EvalConfig, predictor: Predictor | None = None) -> dict:
     latencies: list[float] = []
     predict_seconds, trajectories = 0.0, 0
     for batch in tqdm(loader, desc=f"eval {name}"):
-        truth, valid, observation = _batch_inputs(batch)
+        truth, valid, observation = _batch_inputs(batch, predictor.reads_frame_index)
         state = batch[STATE_KEY].float()
         state = state[:, -1] if state.dim() == 3 else state
         history, goal = (part.numpy() for part in split_state(state, history_length))
@@ -444,7 +448,7 @@ def _sensitivity(
         history_length,
         camera_keys(meta.features),
         goal,
-        _batch_inputs,
+        partial(_batch_inputs, with_index=predictor.reads_frame_index),
     )
     return {
         "samples": int(subset.size),

@@ -49,6 +49,9 @@ class Predictor(ABC):
     # What it was built for, checked against the dataset (None = takes whatever the dataset has).
     history_length: int | None = None
     state_width: int | None = None
+    # Whether it is also handed each sample's dataset `index` (a ceiling that looks up what the simulator
+    # knew of the frame); policies are not, so no method learns the frame's identity from it.
+    reads_frame_index: bool = False
 
     @abstractmethod
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:

@@ -19,6 +19,7 @@ import numpy as np
 import torch
 
 from ..dataset_contract import STATE_KEY
+from ..frame_features import mean_colour_frames
 from .metrics import sample_errors
 from .predictors import HorizonPrediction, Predictor
 
@@ -59,9 +60,7 @@ def withhold(
     if part == "camera":
         for key in cameras:
             if key in out:
-                image = out[key]
-                mean = image.float().mean(dim=(-2, -1), keepdim=True).to(image.dtype)
-                out[key] = mean.expand_as(image).contiguous()
+                out[key] = mean_colour_frames(out[key])
         return out
     state = out[STATE_KEY].clone()
     if part == "history":

@@ -16,129 +16,19 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.datasets.lerobot_dataset import LeRobotDataset
-from torch import nn
 
 from ..cli import command
-from ..dataset_contract import ACTION_KEY, STATE_KEY
-from ..geometry import compose_actions
-from ..setting_ranges import Range, check_fields
-from .dataset_checks import read_columns
+from ..dataset_contract import STATE_KEY
+from .ceiling_fit import CeilingFitConfig, StateMLP, fit_state_mlp, future_pairs
 from .evaluate import BAD_INPUT, DatasetRef, EvalConfig, check_options, evaluate, log_open_loop, write_atomic
 from .metrics import EvalError
 from .predictors import HorizonPrediction, Predictor
+from .privileged_ceiling import PRIVILEGED, fit_privileged_ceiling
 
 logger = logging.getLogger(__name__)
 
 # The suite baseline name (`baseline: state_ceiling`) and the default method name.
 CEILING = "state_ceiling"
-
-
-@dataclass
-class CeilingFitConfig:
-    # Width of the MLP's two hidden layers.
-    hidden: int = 256
-    # Optimiser steps.
-    steps: int = 3000
-    # Samples per step.
-    batch_size: int = 128
-    # AdamW learning rate.
-    learning_rate: float = 1e-3
-    # AdamW weight decay.
-    weight_decay: float = 1e-4
-    # Steps between validation points (the best one's weights are kept).
-    validate_every: int = 250
-    # Seed of the initialisation and the batches.
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        check_fields(self, CEILING_FIT_RANGES, prefix="--fit.", error=EvalError)
-
-
-CEILING_FIT_RANGES: dict[str, Range] = {
-    "hidden": Range(1, 8192, whole=True),
-    "steps": Range(1, 1_000_000, whole=True),
-    "batch_size": Range(1, 65536, whole=True),
-    "learning_rate": Range(0.0, 1.0, low_open=True),
-    "weight_decay": Range(0.0, 10.0),
-    "validate_every": Range(1, 1_000_000, whole=True),
-    "seed": Range(0, 2**63 - 1, whole=True),
-}
-
-
-def future_pairs(root: str, repo_id: str, horizon: int) -> tuple[np.ndarray, np.ndarray]:
-    """(states (N, W), futures (N, horizon, 2)) of every frame with `horizon` real motions after it in its
-    episode: the waypoints its next actions compose into, as the evaluation scores them."""
-    columns = read_columns(LeRobotDataset(repo_id, root=root))
-    episodes, actions = columns["episode_index"], columns[ACTION_KEY]
-    rows = [
-        r
-        for r in range(len(episodes) - horizon + 1)
-        if episodes[r] == episodes[r + horizon - 1]  # frames of one episode are contiguous rows
-    ]
-    if not rows:
-        raise EvalError(f"{root} has no frame with {horizon} real motions after it to fit on.")
-    windows = np.stack([actions[r : r + horizon] for r in rows])
-    futures = compose_actions(torch.from_numpy(windows).float())[..., :2].numpy()
-    return columns[STATE_KEY][rows].astype(np.float32), futures.astype(np.float32)
-
-
-class StateMLP(nn.Module):
-    """State (standardised) -> future waypoints (in metres, through the train split's scale)."""
-
-    def __init__(self, width: int, horizon: int, hidden: int, states: np.ndarray, futures: np.ndarray):
-        super().__init__()
-        self.horizon = horizon
-        self.net = nn.Sequential(
-            nn.Linear(width, hidden),
-            nn.GELU(),
-            nn.Linear(hidden, hidden),
-            nn.GELU(),
-            nn.Linear(hidden, horizon * 2),
-        )
-        self.register_buffer("state_mean", torch.from_numpy(states.mean(0)))
-        self.register_buffer("state_std", torch.from_numpy(states.std(0) + 1e-3))
-        self.register_buffer("future_scale", torch.tensor(float(np.abs(futures).mean()) + 1e-3))
-
-    def forward(self, state: torch.Tensor) -> torch.Tensor:
-        out = self.net((state - self.state_mean) / self.state_std)
-        return out.reshape(*state.shape[:-1], self.horizon, 2) * self.future_scale
-
-
-def _l2(model: StateMLP, states: np.ndarray, futures: np.ndarray) -> float:
-    with torch.no_grad():
-        predicted = model(torch.from_numpy(states))
-    return float(torch.linalg.norm(predicted - torch.from_numpy(futures), dim=-1).mean())
-
-
-def fit_state_mlp(
-    train: tuple[np.ndarray, np.ndarray], val: tuple[np.ndarray, np.ndarray] | None, cfg: CeilingFitConfig
-) -> tuple[StateMLP, list[dict]]:
-    """Fit on `train`; keep the weights of the best `val` point (the last step's without `val`)."""
-    states, futures = train
-    torch.manual_seed(cfg.seed)
-    model = StateMLP(states.shape[1], futures.shape[1], cfg.hidden, states, futures)
-    optimiser = torch.optim.AdamW(model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
-    generator = torch.Generator().manual_seed(cfg.seed)
-    x, y = torch.from_numpy(states), torch.from_numpy(futures)
-    curve, best, best_state = [], float("inf"), None
-    for step in range(1, cfg.steps + 1):
-        batch = torch.randint(len(x), (min(cfg.batch_size, len(x)),), generator=generator)
-        loss = torch.linalg.norm(model(x[batch]) - y[batch], dim=-1).mean()
-        optimiser.zero_grad()
-        loss.backward()
-        optimiser.step()
-        if val is not None and (step % cfg.validate_every == 0 or step == cfg.steps):
-            point = {"step": step, "train_L2": _l2(model, states, futures), "val_L2": _l2(model, *val)}
-            curve.append(point)
-            logger.info(
-                "ceiling step %d: train L2 %.3f m, val L2 %.3f m", step, point["train_L2"], point["val_L2"]
-            )
-            if point["val_L2"] < best:
-                best, best_state = point["val_L2"], {k: v.clone() for k, v in model.state_dict().items()}
-    if best_state is not None:
-        model.load_state_dict(best_state)
-    return model.eval(), curve
 
 
 class StateCeilingPredictor(Predictor):
@@ -167,8 +57,8 @@ def fit_ceiling(
     train: DatasetRef, validation: DatasetRef, horizon: int, cfg: CeilingFitConfig, name: str = CEILING
 ) -> tuple[StateCeilingPredictor, dict]:
     """The fitted predictor and what its fit saw (samples, settings, validation curve)."""
-    train_pairs = future_pairs(train.root, train.repo_id, horizon)
-    val_pairs = future_pairs(validation.root, validation.repo_id, horizon)
+    train_pairs = future_pairs(train.root, train.repo_id, horizon)[:2]
+    val_pairs = future_pairs(validation.root, validation.repo_id, horizon)[:2]
     width = train_pairs[0].shape[1]
     if width % 2 or val_pairs[0].shape[1] != width:
         raise EvalError(f"{train.root} and {validation.root} hold states of other widths.")
@@ -196,8 +86,11 @@ class CeilingConfig:
     horizons: list[int] = field(default_factory=lambda: [5, 8, 10])
     # Evaluate at most this many samples, spread evenly (the same as a compared evaluation's).
     max_samples: int | None = None
-    # Name shown in tables and plots.
-    name: str = CEILING
+    # Also read the simulator's perception of each frame (autotraces-world recordings only): the
+    # privileged-perception ceiling, named privileged_ceiling unless --name says otherwise.
+    privileged: bool = False
+    # Name shown in tables and plots (default: state_ceiling, or privileged_ceiling with --privileged).
+    name: str | None = None
     # Another autotraces-eval output folder of the same samples: paired differences against that method.
     compare_to: str | None = None
     # Samples re-predicted with the camera, history and goal withheld (the camera never moves it).
@@ -206,13 +99,17 @@ class CeilingConfig:
     fit: CeilingFitConfig = field(default_factory=CeilingFitConfig)
 
 
+def _name(cfg: CeilingConfig) -> str:
+    return cfg.name or (PRIVILEGED if cfg.privileged else CEILING)
+
+
 def _eval_config(cfg: CeilingConfig) -> EvalConfig:
     return EvalConfig(
         dataset=cfg.dataset,
         output_dir=cfg.output_dir,
         horizons=list(cfg.horizons),
         max_samples=cfg.max_samples,
-        name=cfg.name,
+        name=_name(cfg),
         compare_to=cfg.compare_to,
         sensitivity_samples=cfg.sensitivity_samples,
     )
@@ -220,12 +117,16 @@ def _eval_config(cfg: CeilingConfig) -> EvalConfig:
 
 @command("autotraces-ceiling", bad_input=BAD_INPUT)
 def main(cfg: CeilingConfig) -> None:
-    """Fit the history-and-goal MLP on `train`, keep its best `validation` point, evaluate it on `dataset`."""
+    """Fit the MLP on `train`, keep its best `validation` point, evaluate it on `dataset`."""
     for option, ref in (("train", cfg.train), ("validation", cfg.validation), ("dataset", cfg.dataset)):
         if not (Path(ref.root) / "meta" / "info.json").is_file():
             raise EvalError(f"--{option}.root={ref.root!r} is no LeRobotDataset (no meta/info.json).")
     check_options(eval_cfg := _eval_config(cfg))
-    predictor, fit = fit_ceiling(cfg.train, cfg.validation, max(cfg.horizons), cfg.fit, cfg.name)
+    if cfg.privileged:
+        ceiling = fit_privileged_ceiling(cfg.train, cfg.validation, max(cfg.horizons), cfg.fit, _name(cfg))
+        predictor, fit = ceiling.predictor(cfg.dataset), {**ceiling.fit, "fit": asdict(cfg.fit)}
+    else:
+        predictor, fit = fit_ceiling(cfg.train, cfg.validation, max(cfg.horizons), cfg.fit, _name(cfg))
     out = Path(cfg.output_dir)
     out.mkdir(parents=True, exist_ok=True)
     write_atomic(out / "fit.json", json.dumps(fit, indent=2))

@@ -183,6 +183,11 @@ def _name(cfg: WorldConfig, family: str, index: int, robot: str) -> str:
     return f"{family}_{index:05d}"
 
 
+def bag_start_s(index: int) -> float:
+    """ROS time of episode `index`'s first step: bags an hour apart, as separate recordings are."""
+    return _EPOCH_S + 3600.0 * index
+
+
 def _frames(renderer: Renderer, episode: Episode, steps: np.ndarray, quality: int, twins: bool):
     """JPEG bytes of the camera frames at `steps`, and of their mirror images when `twins` (else empty).
 
@@ -232,7 +237,7 @@ def write_episode(cfg: WorldConfig, index: int) -> list[dict[str, Any]]:
     poses = episode.robot[steps]
     jpegs, mirrored = _frames(renderer, episode, steps, cfg.jpeg_quality, cfg.twins)
     if cfg.format == "scand":
-        t0 = _EPOCH_S + 3600.0 * index
+        t0 = bag_start_s(index)
         entry["odometry_fps"] = 1.0 / episode.dt_s
         write_scand_bag(
             out / f"{name}.partial",
@@ -302,6 +307,7 @@ def generate(cfg: WorldConfig) -> dict[str, Any]:
         "episodes": cfg.episodes,
         "camera_fps": cfg.fps,
         "image_size": list(cfg.size),
+        "max_duration_s": cfg.max_duration_s,
         "files": entries,
     }
     (cfg.output_dir / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
