@@ -3,7 +3,8 @@
 # the plain recipe recalls each drive by its frames and ignores history and goal (BENCHMARKS.md); here half
 # of the training samples see every frame as its own mean colour (--policy.camera_dropout=0.5). Both arms
 # train 500 steps x batch 4 (2,000 samples, where budget_validation's curve flattens) from the same stage-1
-# checkpoint, with a checkpoint every 125 steps for the validation learning curve. About 80 min on 2 cores.
+# checkpoint, with a checkpoint every 125 steps for the validation learning curve, beside both ceilings.
+# About 80 min on 2 cores.
 #   autotraces-benchmark --config_path=configs/benchmark/camera_dropout_validation.yaml
 name: camera_dropout_validation
 output_dir: outputs/camera_dropout_validation
@@ -40,6 +41,8 @@ methods:
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
     baseline: state_ceiling
+  - name: privileged_ceiling           # the same MLP also fed the simulator's perception of each frame
+    baseline: privileged_ceiling
 claims:
   - {better: point_camera_dropout, worse: point, metric: L2, source: one change on validation}
   - {better: point_camera_dropout, worse: constant_velocity, metric: L2, source: baseline}
