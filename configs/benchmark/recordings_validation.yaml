@@ -1,17 +1,19 @@
-# Does camera dropout make stage 2 read the history and the goal? One change against budget_validation's
-# recipe, chosen on the VALIDATION split only (the test splits are never read here). On its 8 training drives
-# the plain recipe recalls each drive by its frames and ignores history and goal (BENCHMARKS.md); here half
-# of the training samples see every frame as its own mean colour (--policy.camera_dropout=0.5). Both arms
-# train 500 steps x batch 4 (2,000 samples, where budget_validation's curve flattens) from the same stage-1
-# checkpoint, with a checkpoint every 125 steps for the validation learning curve, beside both ceilings.
-# About 80 min on 2 cores.
-#   autotraces-benchmark --config_path=configs/benchmark/camera_dropout_validation.yaml
-name: camera_dropout_validation
-output_dir: outputs/camera_dropout_validation
-synthetic: {families: "corridor,plaza,street", episodes: 14, held_out_family: office, held_out_episodes: 3,
+# With four times the recordings, does stage 2 read the history and the goal, and does camera dropout make
+# it? Chosen on the VALIDATION split only (the test splits are never read here). On the demo world's 8
+# training drives the plain recipe recalls each drive by its frames and ignores history and goal, and the
+# history-and-goal MLP halves its validation error from 4 to 35 recordings (BENCHMARKS.md). This world is
+# ceiling_data_scaling's: 56 recordings (35 train, 8 validation, 13 test). Two arms from the same stage-1
+# checkpoint, one change apart: `point` (budget_validation's recipe) and `point_camera_dropout` (half of the
+# training samples see every frame as its own mean colour, --policy.camera_dropout=0.5), each 500 steps x
+# batch 4 (2,000 samples, where budget_validation's curve flattens) with a checkpoint every 125 steps for
+# the validation learning curve, beside both ceilings. About 95 min on 2 cores.
+#   autotraces-benchmark --config_path=configs/benchmark/recordings_validation.yaml
+name: recordings_validation
+output_dir: outputs/recordings_validation
+synthetic: {families: "corridor,plaza,street", episodes: 56, held_out_family: office, held_out_episodes: 1,
             test_fraction: 0.25, val_fraction: 0.15, seed: 0, workers: 2}
 test_datasets:
-  - {name: val, root: outputs/camera_dropout_validation/data/scenes/val, repo_id: camera_dropout_validation/val}
+  - {name: val, root: outputs/recordings_validation/data/scenes/val, repo_id: recordings_validation/val}
 horizons: [5, 8, 10]
 max_samples: 96
 learning_curve_horizon: 10
