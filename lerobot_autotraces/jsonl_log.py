@@ -95,7 +95,7 @@ def read_log(
                 )
             seen[identity] = number
     if keep < len(data) and repair:
-        _rewrite(path, data[:keep])
+        write_atomic(path, data[:keep])
     return [record for _, record in records]
 
 
@@ -106,11 +106,12 @@ def _differences(theirs: Any, ours: dict[str, Any]) -> str:
     return ", ".join(f"{n}={theirs.get(n)!r} (this run: {ours.get(n)!r})" for n in names)
 
 
-def _rewrite(path: Path, data: bytes) -> None:
-    """Replace `path` with `data` atomically: a reader sees the old file or the new one, never a part."""
+def write_atomic(path: Path, data: bytes | str) -> None:
+    """Replace `path` with `data` (text is UTF-8) atomically: a reader sees the old file, the whole new one,
+    or none; never a part."""
     partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
     with partial.open("wb") as out:
-        out.write(data)
+        out.write(data.encode() if isinstance(data, str) else data)
         out.flush()
         os.fsync(out.fileno())
     os.replace(partial, path)

@@ -7,17 +7,21 @@ import pytest
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from conversion.convert import ConvertConfig, convert
-from lerobot_autotraces.dataset_contract import ACTION_KEY, step_actions
+from lerobot_autotraces.backbones.world_vision import visible_column_angles
+from lerobot_autotraces.dataset_contract import ACTION_KEY, IMAGE_SHAPE, step_actions
+from lerobot_autotraces.envs import SocialNavEnv
 from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig
 from lerobot_autotraces.eval.evaluate import DatasetRef
+from lerobot_autotraces.eval.evaluate import main as eval_main
 from lerobot_autotraces.eval.metrics import EvalError
 from lerobot_autotraces.eval.privileged_ceiling import (
-    PERCEPTION_WIDTH,
+    episode_perception,
     fit_privileged_ceiling,
     frame_steps,
     privileged_features,
     replayed_episode,
 )
+from lerobot_autotraces.eval.privileged_perception import PERCEPTION_WIDTH, env_perception
 from lerobot_autotraces.eval.state_ceiling import main
 from lerobot_autotraces.world.export import MANIFEST, WorldConfig, generate
 
@@ -108,7 +112,25 @@ def test_the_ceiling_fits_and_evaluates_through_autotraces_ceiling(world_splits,
     metrics = json.loads((out / "metrics.json").read_text())
     assert metrics["policy"] == "privileged_ceiling"
     assert np.isfinite(metrics["horizons"]["5"]["L2"])
-    assert json.loads((out / "fit.json").read_text())["perception_width"] == PERCEPTION_WIDTH
+    saved = json.loads((out / "ceiling" / "ceiling.json").read_text())
+    assert saved["privileged"] and saved["fit"]["perception_width"] == PERCEPTION_WIDTH
+
+    closed = tmp_path / "closed"
+    drive = ["--closed_loop=true", f"--policy.path={out / 'ceiling'}", "--task=street", "--episodes=1"]
+    eval_main([*drive, "--episode_time_s=10", f"--output_dir={closed}"])
+    assert json.loads((closed / "metrics.json").read_text())["method"] == "privileged_ceiling"
+
+
+def test_the_environment_gives_the_perception_its_recordings_give(world_splits):
+    """What the ceiling drives on is what it was fitted on: at an episode's start, the live environment's
+    perception of a recorded scene equals the recording's simulated again."""
+    manifest = json.loads((world_splits / "raw" / MANIFEST).read_text())
+    for entry in manifest["files"]:
+        episode, _ = replayed_episode(world_splits / "raw" / entry["file"])
+        env = SocialNavEnv(family=entry["family"], robot=entry["robot"])
+        env.reset(options={"scene": episode.scene})
+        angles = visible_column_angles("scand", entry["robot"], IMAGE_SHAPE[1])
+        np.testing.assert_allclose(env_perception(env), episode_perception(episode, 0, angles), atol=1e-6)
 
 
 def test_a_world_that_no_longer_replays_is_refused(world_splits, tmp_path):

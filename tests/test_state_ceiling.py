@@ -8,9 +8,13 @@ import pytest
 import torch
 import yaml
 
+from lerobot_autotraces.envs import SocialNavEnv
 from lerobot_autotraces.eval.benchmark import BenchmarkConfig, run_benchmark
 from lerobot_autotraces.eval.benchmark import main as benchmark_main
-from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, fit_state_mlp, future_pairs
+from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, fit_state_mlp, future_pairs, load_ceiling
+from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver
+from lerobot_autotraces.eval.evaluate import main as eval_main
+from lerobot_autotraces.eval.metrics import EvalError
 from lerobot_autotraces.eval.state_ceiling import main
 from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
 
@@ -59,8 +63,50 @@ def test_the_ceiling_is_evaluated_like_a_method_and_never_moves_with_the_camera(
     assert metrics["policy"] == "state_ceiling" and set(metrics["horizons"]) == {"3", "5"}
     moved = metrics["sensitivity"]["horizons"]["5"]
     assert moved["camera"]["displacement"] == 0.0 and moved["history"]["displacement"] > 0.1
-    fit = json.loads((out / "fit.json").read_text())
+    fit = json.loads((out / "ceiling" / "ceiling.json").read_text())["fit"]
     assert fit["train_samples"] == 24 * (20 - 5 + 1) and len(fit["curve"]) == 3
+
+
+def test_the_saved_ceiling_is_the_evaluated_one_and_drives_closed_loop(splits, tmp_path, capsys):
+    out = tmp_path / "ceiling"
+    args = [f"--train.root={splits / 'train'}", f"--validation.root={splits / 'val'}"]
+    main(
+        [
+            *args,
+            f"--dataset.root={splits / 'test'}",
+            f"--output_dir={out}",
+            "--horizons=[5]",
+            "--fit.steps=100",
+        ]
+    )
+    saved = load_ceiling(out / "ceiling")
+    assert (saved.name, saved.history_length, saved.privileged) == ("state_ceiling", 8, False)
+    predictions = np.load(out / "predictions.npz")
+    test_states, _, test_indices = future_pairs(str(splits / "test"), "local/test", 5)
+    states = dict(zip(test_indices.tolist(), test_states, strict=True))
+    full = predictions["valid"] >= 5  # samples with 5 real motions after them
+    inputs = np.stack([states[int(i)] for i in predictions["index"][full]])
+    with torch.no_grad():
+        again = saved.model(torch.from_numpy(inputs)).numpy()
+    np.testing.assert_allclose(again, predictions["pred_5"][full], atol=1e-5)  # the saved is the evaluated
+
+    env = SocialNavEnv(family="corridor")
+    observation = env.reset(seed=3)[0]
+    batch = {"agent_pos": observation["agent_pos"][None]}
+    action = CeilingDriver(out / "ceiling", 8).act(batch, [env])[0]
+    with torch.no_grad():
+        first = saved.model(torch.from_numpy(batch["agent_pos"]))[0, 0].numpy()
+    np.testing.assert_allclose(action[:2], first, atol=1e-6)  # it drives to its first predicted waypoint
+
+    closed = tmp_path / "closed"
+    drive = ["--closed_loop=true", f"--policy.path={out / 'ceiling'}", "--task=corridor", "--episodes=2"]
+    eval_main([*drive, "--episode_time_s=15", f"--output_dir={closed}"])
+    metrics = json.loads((closed / "metrics.json").read_text())
+    assert (metrics["method"], metrics["episodes"]) == ("state_ceiling", 2)
+    with pytest.raises(
+        EvalError, match="reads 8 past waypoints .* environment gives 4: fit it on recordings of 4"
+    ):
+        CeilingDriver(out / "ceiling", 4)
 
 
 def test_a_missing_split_is_refused_in_one_line(splits, tmp_path, capsys):
@@ -97,7 +143,13 @@ def _ceiling_suite(splits, tmp_path, **changes) -> dict:
 
 def test_a_suite_fits_the_ceiling_on_its_train_split_and_reuses_the_evaluation(splits, tmp_path, caplog):
     path = tmp_path / "suite.yaml"
-    path.write_text(yaml.safe_dump(_ceiling_suite(splits, tmp_path)))
+    closed_loop = {
+        "tasks": ["corridor"],
+        "episodes": 1,
+        "episode_time_s": 8,
+        "references": ["straight_to_goal"],
+    }
+    path.write_text(yaml.safe_dump(_ceiling_suite(splits, tmp_path, closed_loop=closed_loop)))
     with caplog.at_level("INFO"):
         results = run_benchmark(draccus.parse(BenchmarkConfig, args=[f"--config_path={path}"]))
     assert "ceiling: fitted on" in caplog.text
@@ -108,6 +160,10 @@ def test_a_suite_fits_the_ceiling_on_its_train_split_and_reuses_the_evaluation(s
     with caplog.at_level("INFO"):
         run_benchmark(draccus.parse(BenchmarkConfig, args=[f"--config_path={path}"]))
     assert "fitted on" not in caplog.text  # the finished evaluation is reused, nothing fitted again
+    driven = json.loads(
+        (tmp_path / "suite" / "closed_loop" / "corridor" / "ceiling" / "metrics.json").read_text()
+    )
+    assert driven["episodes"] == 1 and driven["method"] == "ceiling"  # the fitted ceiling drives too
 
 
 @pytest.mark.parametrize(

@@ -17,6 +17,7 @@ nothing until an episode runs that long.
 """
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import cv2
@@ -57,6 +58,19 @@ def check_env_settings(values: dict[str, Any], where: str = "") -> None:
     """Refuse, in one line naming it and its range, the first of `values`' ENV_SETTING_RANGES settings
     that is out of range, NaN, infinite or (for counts) not a whole number; `where` prefixes the name."""
     check_ranges(values, ENV_SETTING_RANGES, prefix=where)
+
+
+@dataclass(frozen=True)
+class WorldTruth:
+    """The simulator's state at one moment, as a recording simulated again gives it."""
+
+    scene: Scene
+    # Robot pose (x, y, yaw) in the world frame.
+    pose: np.ndarray
+    # (P, 2) people's positions, their velocities over the last world step (m/s), and (P,) their radii.
+    people: np.ndarray
+    velocities: np.ndarray
+    radii: np.ndarray
 
 
 class _GrowingRows:
@@ -243,6 +257,19 @@ class SocialNavEnv(gym.Env):
             crowd.velocities,
             crowd.radii,
             1.0 / self.fps,
+        )
+
+    def world_truth(self) -> WorldTruth:
+        """What the simulator knows now, for drivers that read privileged perception (never a policy's
+        input): the scene, the robot's pose, and the people with their last world step's velocity."""
+        if self._scene is None:
+            raise RuntimeError("call reset() before world_truth()")
+        people = self._people.rows
+        velocities = (
+            (people[-1] - people[-2]) / self.settings.dt_s if len(people) > 1 else np.zeros_like(people[-1])
+        )
+        return WorldTruth(
+            self._scene, self._pose.copy(), people[-1].copy(), velocities, self._crowd.radii.copy()
         )
 
     def episode_log(self) -> EpisodeLog:

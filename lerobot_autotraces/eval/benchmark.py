@@ -32,9 +32,10 @@ from ..camera import CameraModel
 from ..cli import command
 from ..configuration_autotraces import SETTING_RANGES
 from ..dataset_contract import read_navigation_metadata
+from ..jsonl_log import write_atomic
 from ..setting_ranges import Range, check_fields
 from .baselines import BASELINES
-from .ceiling_fit import CeilingFitConfig
+from .ceiling_fit import CeilingFitConfig, SavedCeiling, is_ceiling, load_ceiling, save_ceiling
 from .claims import ClaimSpec, check_claim, check_claims, claims_table
 from .closed_loop_suite import (
     ClosedLoopSpec,
@@ -45,13 +46,13 @@ from .closed_loop_suite import (
     closed_loop_learning_curve,
     run_closed_loop,
 )
-from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate, write_atomic
+from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
 from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor
-from .privileged_ceiling import PRIVILEGED, PrivilegedCeiling, fit_privileged_ceiling
+from .privileged_ceiling import PRIVILEGED, fit_privileged_ceiling
 from .report import write_tables
-from .state_ceiling import CEILING, fit_ceiling
+from .state_ceiling import CEILING, ceiling_predictor, fit_ceiling
 from .synthetic_data import (
     SyntheticDataSpec,
     planned_scene_seeds,
@@ -173,7 +174,17 @@ def use_synthetic_data(cfg: BenchmarkConfig) -> None:
 
 # What a suite writes directly under output_dir besides OUT/<test>/ (synthetic data: raw/, data/).
 SUITE_ENTRIES = frozenset(
-    {"runs", "eval", "learning_curves", "closed_loop", "raw", "data", "benchmark.json", "learning_curve.png"}
+    {
+        "runs",
+        "eval",
+        "ceilings",
+        "learning_curves",
+        "closed_loop",
+        "raw",
+        "data",
+        "benchmark.json",
+        "learning_curve.png",
+    }
 )
 
 
@@ -187,6 +198,10 @@ def _eval_root(cfg: BenchmarkConfig) -> Path:
 
 def _curves_root(cfg: BenchmarkConfig) -> Path:
     return Path(cfg.output_dir) / "learning_curves"
+
+
+def _ceilings_root(cfg: BenchmarkConfig) -> Path:
+    return Path(cfg.output_dir) / "ceilings"
 
 
 def _closed_loop_root(cfg: BenchmarkConfig) -> Path:
@@ -258,8 +273,8 @@ def _check_closed_loop(cfg: BenchmarkConfig) -> None:
     those its manifests list)."""
     spec = cfg.closed_loop
     families = cfg.closed_loop_families()
-    trained = [m.name for m in cfg.methods if m.evaluate and m.baseline is None]
-    check_closed_loop_spec(spec, trained, families)
+    drivers = [m.name for m in cfg.methods if m.evaluate and m.baseline in (None, *CEILINGS)]
+    check_closed_loop_spec(spec, drivers, families)
     curves = {m.name for m in cfg.methods if m.learning_curve and _trained(m)}
     if spec.learning_curve_episodes:
         chosen = cfg.closed_loop_curve_methods()
@@ -394,7 +409,7 @@ def evaluate_method(
     horizons = list(method.horizons or cfg.horizons)
     overrides = method.eval_policy_overrides
     fitted_on = _ceiling_data(cfg) if method.baseline in CEILINGS else None
-    privileged: PrivilegedCeiling | None = None
+    ceiling: SavedCeiling | None = None
     results = []
     for test in tests:
         out = _eval_root(cfg) / test.name / method.name
@@ -404,19 +419,9 @@ def evaluate_method(
         unfinished = _finished_evaluation(out, key, method.name) is None
         if predictor is None and checkpoint is not None and unfinished:
             predictor = PolicyPredictor(checkpoint, cfg.device, cfg.trust_remote_code, overrides=overrides)
-        train, val = (
-            DatasetRef(root=d.root, repo_id=d.repo_id) for d in (cfg.train_dataset, cfg.validation_dataset)
-        )
-        if predictor is None and method.baseline == CEILING and unfinished:
-            predictor, fit = fit_ceiling(train, val, max(horizons), CeilingFitConfig(), method.name)
-            logger.info("%s: fitted on %d train samples", method.name, fit["train_samples"])
-        if method.baseline == PRIVILEGED and unfinished:  # its perception is looked up per test set
-            if privileged is None:
-                privileged = fit_privileged_ceiling(
-                    train, val, max(horizons), CeilingFitConfig(), method.name
-                )
-                logger.info("%s: fitted on %d train samples", method.name, privileged.fit["train_samples"])
-            predictor = privileged.predictor(DatasetRef(root=test.root, repo_id=test.repo_id))
+        if method.baseline in CEILINGS and unfinished:  # the privileged one looks up each test set's frames
+            ceiling = ceiling or load_ceiling(fitted_ceiling(method, cfg))
+            predictor = ceiling_predictor(ceiling, DatasetRef(root=test.root, repo_id=test.repo_id))
         results.append(
             _evaluate_once(
                 method.name,
@@ -433,6 +438,25 @@ def evaluate_method(
             )
         )
     return results
+
+
+def fitted_ceiling(method: MethodSpec, cfg: BenchmarkConfig) -> Path:
+    """OUT/ceilings/<method>/: its ceiling fitted on the suite's train split at the best validation point,
+    which evaluation and closed loop both use; fitted again only when those datasets or the horizon
+    changed."""
+    folder = _ceilings_root(cfg) / method.name
+    fitted_on = {**_ceiling_data(cfg), "horizon": max(method.horizons or cfg.horizons)}
+    if is_ceiling(folder) and load_ceiling(folder).fit.get("fitted_on") == fitted_on:
+        return folder
+    train, val = (
+        DatasetRef(root=d.root, repo_id=d.repo_id) for d in (cfg.train_dataset, cfg.validation_dataset)
+    )
+    fit = fit_privileged_ceiling if method.baseline == PRIVILEGED else fit_ceiling
+    ceiling = fit(train, val, fitted_on["horizon"], CeilingFitConfig(), method.name)
+    ceiling.fit["fitted_on"] = fitted_on
+    save_ceiling(folder, ceiling)
+    logger.info("%s: fitted on %d train samples", method.name, ceiling.fit["train_samples"])
+    return folder
 
 
 def _ceiling_data(cfg: BenchmarkConfig) -> dict:
@@ -585,6 +609,7 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         summary["closed_loop_learning_curves"] = closed_curves
     if cfg.closed_loop is not None:
         trained = {m.name: checkpoints[m.name] for m in evaluated}
+        trained.update({m.name: fitted_ceiling(m, cfg) for m in evaluated if m.baseline in CEILINGS})
         families = cfg.closed_loop_families()
         closed = run_closed_loop(cfg.closed_loop, trained, _closed_loop_root(cfg), cfg, families)
         summary["closed_loop"] = closed

@@ -6,22 +6,31 @@ simulator knows of the frame); both keep the weights of their best validation po
 
 from __future__ import annotations
 
+import json
 import logging
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
 from torch import nn
 
 from ..dataset_contract import ACTION_KEY, STATE_KEY
 from ..geometry import compose_actions
+from ..jsonl_log import write_atomic
 from ..setting_ranges import Range, check_fields
 from .dataset_checks import read_columns
 from .metrics import EvalError
 
 logger = logging.getLogger(__name__)
 
+# What `save_ceiling` writes: the settings (written last) and the weights.
+CEILING_CONFIG = "ceiling.json"
+CEILING_WEIGHTS = "model.safetensors"
+CEILING_TYPE = "autotraces_ceiling"
 # Least standard deviation an input is scaled by (its units: metres, or a share of the range for perception).
 STD_FLOOR = 0.05
 
@@ -78,11 +87,11 @@ def future_pairs(root: str, repo_id: str, horizon: int) -> tuple[np.ndarray, np.
 
 
 class StateMLP(nn.Module):
-    """State (standardised) -> future waypoints (in metres, through the train split's scale)."""
+    """Inputs (standardised) -> future waypoints (in metres, through the train split's scale)."""
 
-    def __init__(self, width: int, horizon: int, hidden: int, states: np.ndarray, futures: np.ndarray):
+    def __init__(self, width: int, horizon: int, hidden: int):
         super().__init__()
-        self.horizon = horizon
+        self.width, self.horizon, self.hidden = width, horizon, hidden
         self.net = nn.Sequential(
             nn.Linear(width, hidden),
             nn.GELU(),
@@ -90,10 +99,16 @@ class StateMLP(nn.Module):
             nn.GELU(),
             nn.Linear(hidden, horizon * 2),
         )
-        self.register_buffer("state_mean", torch.from_numpy(states.mean(0)))
+        self.register_buffer("state_mean", torch.zeros(width))
+        self.register_buffer("state_std", torch.ones(width))
+        self.register_buffer("future_scale", torch.tensor(1.0))
+
+    def standardise_on(self, states: np.ndarray, futures: np.ndarray) -> None:
+        """Scale inputs by the train split's mean and std, outputs by its mean absolute waypoint."""
+        self.state_mean.copy_(torch.from_numpy(states.mean(0)))
         # Floored, so an input nearly constant on train (a flag never set) cannot blow up on other data.
-        self.register_buffer("state_std", torch.from_numpy(np.maximum(states.std(0), STD_FLOOR)))
-        self.register_buffer("future_scale", torch.tensor(float(np.abs(futures).mean()) + 1e-3))
+        self.state_std.copy_(torch.from_numpy(np.maximum(states.std(0), STD_FLOOR)))
+        self.future_scale.fill_(float(np.abs(futures).mean()) + 1e-3)
 
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         out = self.net((state - self.state_mean) / self.state_std)
@@ -112,7 +127,8 @@ def fit_state_mlp(
     """Fit on `train`; keep the weights of the best `val` point (the last step's without `val`)."""
     states, futures = train
     torch.manual_seed(cfg.seed)
-    model = StateMLP(states.shape[1], futures.shape[1], cfg.hidden, states, futures)
+    model = StateMLP(states.shape[1], futures.shape[1], cfg.hidden)
+    model.standardise_on(states, futures)
     optimiser = torch.optim.AdamW(model.parameters(), lr=cfg.learning_rate, weight_decay=cfg.weight_decay)
     generator = torch.Generator().manual_seed(cfg.seed)
     x, y = torch.from_numpy(states), torch.from_numpy(futures)
@@ -134,3 +150,66 @@ def fit_state_mlp(
     if best_state is not None:
         model.load_state_dict(best_state)
     return model.eval(), curve
+
+
+@dataclass
+class SavedCeiling:
+    """A fitted ceiling as a folder holds it: what a closed-loop run drives and a suite evaluates."""
+
+    model: StateMLP
+    # Past waypoints in the state it reads (its width is 2 x this + 2, with the goal).
+    history_length: int
+    # Whether it also reads the simulator's perception (the privileged-perception ceiling).
+    privileged: bool
+    # Its method name in tables.
+    name: str
+    # What its fit saw (samples, settings, validation curve, the datasets).
+    fit: dict
+
+
+def save_ceiling(folder: Path, ceiling: SavedCeiling) -> None:
+    """OUT/model.safetensors and, written last, OUT/ceiling.json (a folder without it holds no ceiling)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    (folder / CEILING_CONFIG).unlink(missing_ok=True)
+    partial = folder / f".{CEILING_WEIGHTS}.partial"
+    save_file({k: v.contiguous() for k, v in ceiling.model.state_dict().items()}, str(partial))
+    partial.replace(folder / CEILING_WEIGHTS)
+    model = ceiling.model
+    config = {
+        "type": CEILING_TYPE,
+        "name": ceiling.name,
+        "width": model.width,
+        "horizon": model.horizon,
+        "hidden": model.hidden,
+        "history_length": ceiling.history_length,
+        "privileged": ceiling.privileged,
+        "fit": ceiling.fit,
+    }
+    write_atomic(folder / CEILING_CONFIG, json.dumps(config, indent=2) + "\n")
+
+
+def is_ceiling(folder: str | Path) -> bool:
+    """Whether `folder` holds a ceiling `save_ceiling` wrote (not a policy checkpoint)."""
+    return (Path(folder) / CEILING_CONFIG).is_file()
+
+
+def load_ceiling(folder: str | Path) -> SavedCeiling:
+    """The ceiling `save_ceiling` wrote to `folder`, refusing a folder that holds none or another kind."""
+    folder = Path(folder)
+    try:
+        config = json.loads((folder / CEILING_CONFIG).read_text())
+        if config.get("type") != CEILING_TYPE:
+            raise EvalError(f"{folder / CEILING_CONFIG} is no {CEILING_TYPE} (type {config.get('type')!r}).")
+        model = StateMLP(int(config["width"]), int(config["horizon"]), int(config["hidden"]))
+        model.load_state_dict(load_file(str(folder / CEILING_WEIGHTS)))
+    except (OSError, ValueError, KeyError, TypeError, RuntimeError, SafetensorError) as err:
+        raise EvalError(
+            f"{folder} holds no readable ceiling ({CEILING_CONFIG} + {CEILING_WEIGHTS}): {err}"
+        ) from err
+    return SavedCeiling(
+        model.eval(),
+        int(config["history_length"]),
+        bool(config["privileged"]),
+        str(config["name"]),
+        config["fit"],
+    )

@@ -25,10 +25,11 @@ from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
 from ..envs.configuration_social_nav import MAX_ENVS
-from ..jsonl_log import JsonlLogError, missing_fields, read_log
+from ..jsonl_log import JsonlLogError, missing_fields, read_log, write_atomic
 from ..setting_ranges import Range, check_ranges
 from ..world.scenes import FAMILIES
-from .closed_loop_drivers import REFERENCES, Driver, PolicyDriver, ReferenceDriver
+from .ceiling_fit import is_ceiling
+from .closed_loop_drivers import REFERENCES, CeilingDriver, Driver, PolicyDriver, ReferenceDriver
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
 from .owned_paths import remove_owned
 from .rollout_plots import RolloutPicture, outcome, plot_rollouts
@@ -124,6 +125,8 @@ def _make_driver(cfg, env_cfg: AutoTracesSocialNavEnv) -> Driver:
         if cfg.baseline not in REFERENCES:
             raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
         return ReferenceDriver(cfg.baseline, env_cfg.history_length)
+    if is_ceiling(cfg.policy.path):
+        return CeilingDriver(cfg.policy.path, env_cfg.history_length)
     features = env_to_policy_features(env_cfg)
     return PolicyDriver(
         cfg.policy.path, cfg.device, cfg.trust_remote_code, features, cfg.n_action_steps, cfg.policy_overrides
@@ -306,9 +309,7 @@ def evaluate_closed_loop(cfg) -> dict:
         paired = compare(rows, result["method"], Path(cfg.compare_to), other, cfg.bootstrap)
         result["comparison"] = {"to": str(cfg.compare_to), "metrics": paired}
     (out / "metrics.md").write_text(_table(result["method"], result["metrics"]))
-    tmp = out / (METRICS_FILE + ".tmp")
-    tmp.write_text(json.dumps(result, indent=2))
-    tmp.replace(out / METRICS_FILE)
+    write_atomic(out / METRICS_FILE, json.dumps(result, indent=2))
     logger.info("Wrote %s", out / METRICS_FILE)
     return result
 
@@ -372,9 +373,7 @@ def evaluate_closed_loop_tasks(cfg) -> dict:
         f"{cfg.episode_time_s:g} s limit); means with 95 % bootstrap intervals over episodes; each family's "
         "files in its own folder.\n\n" + summary_table(results)
     )
-    tmp = out / (SUMMARY_FILE + ".tmp")
-    tmp.write_text(json.dumps(summary, indent=2))
-    tmp.replace(out / SUMMARY_FILE)
+    write_atomic(out / SUMMARY_FILE, json.dumps(summary, indent=2))
     logger.info("Wrote %s", out / SUMMARY_FILE)
     return summary
 

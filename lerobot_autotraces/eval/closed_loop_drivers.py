@@ -1,4 +1,5 @@
-"""Who drives a closed-loop episode: any LeRobot checkpoint, or a reference that needs no training.
+"""Who drives a closed-loop episode: any LeRobot checkpoint, a fitted ceiling, or a reference that needs no
+training.
 
 Every driver answers a batch of environment observations with one (dx, dy, dyaw) motion per environment,
 through the same interface, so all methods run under the same rules on the same seeded episodes.
@@ -14,8 +15,10 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
 from ..envs import SocialNavEnv, check_policy_features
 from ..geometry import split_state
+from .ceiling_fit import load_ceiling
 from .metrics import EvalError
 from .predictors import load_policy_config, method_name, preprocessor_overrides
+from .privileged_perception import env_perception
 
 # Cruise speed of straight_to_goal (m/s): the world's expert drives 0.95-1.19 m/s on average.
 CRUISE_SPEED_MPS = 1.1
@@ -58,6 +61,33 @@ class ReferenceDriver:
         distance = np.linalg.norm(goal, axis=1, keepdims=True)
         step = np.minimum(distance, CRUISE_SPEED_MPS / envs[0].fps)
         return _motion_to(goal / np.maximum(distance, 1e-9) * step)
+
+
+class CeilingDriver:
+    """A ceiling `autotraces-ceiling` saved: each step it predicts the next waypoints from the state (and,
+    for the privileged ceiling, the simulator's perception of the moment, read from the environment) and
+    drives to the first, facing along the way."""
+
+    def __init__(self, folder: str | Path, history_length: int) -> None:
+        self.ceiling = load_ceiling(folder)
+        if self.ceiling.history_length != history_length:
+            raise EvalError(
+                f"{folder}: the ceiling reads {self.ceiling.history_length} past waypoints and the "
+                f"closed-loop environment gives {history_length}: fit it on recordings of {history_length}."
+            )
+        self.name = self.ceiling.name
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation: dict, envs: list[SocialNavEnv]) -> np.ndarray:
+        inputs = observation["agent_pos"].astype(np.float32)
+        if self.ceiling.privileged:
+            seen = [env_perception(env) for env in envs]
+            inputs = np.concatenate([inputs, np.stack(seen)], axis=1)
+        with torch.no_grad():
+            waypoints = self.ceiling.model(torch.from_numpy(inputs)).numpy()
+        return _motion_to(waypoints[:, 0].astype(np.float64))
 
 
 class PolicyDriver:

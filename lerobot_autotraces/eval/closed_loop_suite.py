@@ -57,7 +57,8 @@ class ClosedLoopSpec:
     n_action_steps: int | None = None
     # References that need no training, run beside the suite's methods.
     references: list[str] = field(default_factory=lambda: ["expert", "straight_to_goal", "constant_velocity"])
-    # The suite's methods to run (None = every evaluated method with a checkpoint; [] = references only).
+    # The suite's methods to run (None = every evaluated method with a checkpoint, and the fitted ceilings;
+    # [] = references only).
     methods: list[str] | None = None
     # Method every other is compared with (paired over episodes); None = the first run. Every method is
     # also paired with each reference.
@@ -160,7 +161,7 @@ def check_closed_loop_spec(
     unknown = sorted(set(spec.methods or []) - set(trained))
     if unknown:
         raise ValueError(
-            f"closed_loop.methods {unknown} are not among the suite's trained methods {trained}."
+            f"closed_loop.methods {unknown} are not among the suite's trained or fitted methods {trained}."
         )
     bad = sorted(set(spec.references) - set(REFERENCES))
     if bad:

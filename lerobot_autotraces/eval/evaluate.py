@@ -13,7 +13,6 @@ goal is withheld (`--sensitivity_samples`), so a method that ignores an input is
 
 import json
 import logging
-import os
 import time
 from dataclasses import asdict, dataclass, field
 from functools import partial
@@ -39,6 +38,7 @@ from ..dataset_contract import (
 )
 from ..envs.social_nav_env import check_env_settings
 from ..geometry import compose_actions, split_state
+from ..jsonl_log import write_atomic
 from ..setting_ranges import Range, check_fields, check_ranges
 from ..world.scenes import FAMILIES
 from .closed_loop import CLOSED_LOOP_RANGES, SEED_LIMIT, evaluate_closed_loop, evaluate_closed_loop_tasks
@@ -172,13 +172,6 @@ def _delta_timestamps(predictor: Predictor, meta: LeRobotDatasetMetadata, horizo
             timestamps[key] = [d / meta.fps for d in predictor.observation_delta_indices]
     timestamps[ACTION_KEY] = [k / meta.fps for k in range(horizon)]
     return timestamps
-
-
-def write_atomic(path: Path, text: str) -> None:
-    """Write next to `path`, then rename: a reader sees the old file, the whole new one, or none."""
-    partial = path.with_name(f".{path.name}.partial-{os.getpid()}")
-    partial.write_text(text)
-    os.replace(partial, path)
 
 
 def _compared_name(other: Path, out: Path) -> str:

@@ -16,33 +16,30 @@ from __future__ import annotations
 import json
 import logging
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
-from ..backbones.world_vision import COLUMNS, MAX_RANGE_M, free_space, visible_column_angles
+from ..backbones.world_vision import visible_column_angles
 from ..dataset_contract import IMAGE_SHAPE, STATE_KEY
 from ..world.export import MANIFEST, bag_start_s
 from ..world.recovery import RecoverySettings
 from ..world.scenes import make_scene
 from ..world.simulate import Episode, SimulationSettings, simulate
-from .ceiling_fit import CeilingFitConfig, StateMLP, fit_state_mlp, future_pairs
+from .ceiling_fit import CeilingFitConfig, SavedCeiling, StateMLP, fit_state_mlp, future_pairs
 from .dataset_checks import EPISODE_SOURCES
 from .evaluate import DatasetRef
 from .metrics import EvalError
 from .predictors import HorizonPrediction, Predictor
+from .privileged_perception import PERCEPTION_WIDTH, perception
 
 logger = logging.getLogger(__name__)
 
 # The suite baseline name (`baseline: privileged_ceiling`).
 PRIVILEGED = "privileged_ceiling"
-# People described per frame, nearest first, each (present, x, y, vx, vy) in the robot's frame.
-NEAREST_PEOPLE = 3
-PERSON_FEATURES = 5
-PERCEPTION_WIDTH = 2 * COLUMNS + NEAREST_PEOPLE * PERSON_FEATURES
 
 
 def _manifest_entry(path: Path) -> tuple[dict, dict]:
@@ -80,24 +77,12 @@ def replayed_episode(path: Path) -> tuple[Episode, dict]:
     return episode, entry
 
 
-def perception(episode: Episode, step: int, angles: np.ndarray) -> np.ndarray:
-    """(PERCEPTION_WIDTH,) what the simulator knows at `step`: ray distances (/ MAX_RANGE_M), whether a
-    person ends each ray, and the nearest people (present, x, y, vx, vy in the robot's frame, metres)."""
-    pose = episode.robot[step]
+def episode_perception(episode: Episode, step: int, angles: np.ndarray) -> np.ndarray:
+    """`perception` at one simulation step of a recorded episode (people's velocity: their last step)."""
     people = episode.pedestrians[step]
-    distance, person = free_space(episode.scene, pose, angles, people, episode.radii)
     before = episode.pedestrians[max(step - 1, 0)]
-    velocity = (people - before) / episode.dt_s if step else np.zeros_like(people)
-    cos, sin = math.cos(pose[2]), math.sin(pose[2])
-    to_robot = np.array([[cos, sin], [-sin, cos]])
-    relative = (people - pose[:2]) @ to_robot.T
-    nearby = np.zeros((NEAREST_PEOPLE, PERSON_FEATURES))
-    order = np.argsort(np.linalg.norm(relative, axis=-1)) if len(people) else []
-    for slot, k in enumerate(o for o in order if np.linalg.norm(relative[o]) < MAX_RANGE_M):
-        if slot == NEAREST_PEOPLE:
-            break
-        nearby[slot] = [1.0, *relative[k], *(velocity[k] @ to_robot.T)]
-    return np.concatenate([distance / MAX_RANGE_M, person.astype(float), nearby.ravel()]).astype(np.float32)
+    velocities = (people - before) / episode.dt_s if step else np.zeros_like(people)
+    return perception(episode.scene, episode.robot[step], people, velocities, episode.radii, angles)
 
 
 @dataclass
@@ -144,7 +129,7 @@ def privileged_features(root: str, repo_id: str) -> dict[int, np.ndarray]:
         episode, angles = replays[where.path]
         if where.step >= len(episode.robot):
             raise EvalError(f"{root}: frame {index} lies after the end of {where.path}'s simulated episode.")
-        features[index] = perception(episode, where.step, angles)
+        features[index] = episode_perception(episode, where.step, angles)
     logger.info("perception of %d frames from %d recordings of %s", len(features), len(replays), root)
     return features
 
@@ -181,23 +166,9 @@ class PrivilegedCeilingPredictor(Predictor):
         }
 
 
-@dataclass
-class PrivilegedCeiling:
-    """The fitted model; `predictor(dataset)` evaluates it on one dataset's frames."""
-
-    model: StateMLP
-    history_length: int
-    fit: dict
-    name: str = PRIVILEGED
-
-    def predictor(self, dataset: DatasetRef) -> PrivilegedCeilingPredictor:
-        features = privileged_features(dataset.root, dataset.repo_id)
-        return PrivilegedCeilingPredictor(self.model, self.history_length, features, self.name)
-
-
 def fit_privileged_ceiling(
     train: DatasetRef, validation: DatasetRef, horizon: int, cfg: CeilingFitConfig, name: str = PRIVILEGED
-) -> PrivilegedCeiling:
+) -> SavedCeiling:
     """Fit on `train`'s states and perception; keep the best `validation` point (L2 at `horizon`)."""
     train_pairs, val_pairs = _pairs(train, horizon), _pairs(validation, horizon)
     if val_pairs[0].shape[1] != train_pairs[0].shape[1]:
@@ -208,6 +179,7 @@ def fit_privileged_ceiling(
         "train_samples": len(train_pairs[0]),
         "validation_samples": len(val_pairs[0]),
         "perception_width": PERCEPTION_WIDTH,
+        "fit": asdict(cfg),
         "curve": curve,
     }
-    return PrivilegedCeiling(model, (width - 2) // 2, fit, name)
+    return SavedCeiling(model, (width - 2) // 2, True, name, fit)

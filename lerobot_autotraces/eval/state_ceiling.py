@@ -9,7 +9,6 @@ longest horizon), never of a test set.
 
 from __future__ import annotations
 
-import json
 import logging
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -19,16 +18,23 @@ import torch
 
 from ..cli import command
 from ..dataset_contract import STATE_KEY
-from .ceiling_fit import CeilingFitConfig, StateMLP, fit_state_mlp, future_pairs
-from .evaluate import BAD_INPUT, DatasetRef, EvalConfig, check_options, evaluate, log_open_loop, write_atomic
+from .ceiling_fit import CeilingFitConfig, SavedCeiling, StateMLP, fit_state_mlp, future_pairs, save_ceiling
+from .evaluate import BAD_INPUT, DatasetRef, EvalConfig, check_options, evaluate, log_open_loop
 from .metrics import EvalError
 from .predictors import HorizonPrediction, Predictor
-from .privileged_ceiling import PRIVILEGED, fit_privileged_ceiling
+from .privileged_ceiling import (
+    PRIVILEGED,
+    PrivilegedCeilingPredictor,
+    fit_privileged_ceiling,
+    privileged_features,
+)
 
 logger = logging.getLogger(__name__)
 
 # The suite baseline name (`baseline: state_ceiling`) and the default method name.
 CEILING = "state_ceiling"
+# Where autotraces-ceiling saves the fitted ceiling under its output_dir (closed loop drives it from there).
+CEILING_FOLDER = "ceiling"
 
 
 class StateCeilingPredictor(Predictor):
@@ -55,8 +61,8 @@ class StateCeilingPredictor(Predictor):
 
 def fit_ceiling(
     train: DatasetRef, validation: DatasetRef, horizon: int, cfg: CeilingFitConfig, name: str = CEILING
-) -> tuple[StateCeilingPredictor, dict]:
-    """The fitted predictor and what its fit saw (samples, settings, validation curve)."""
+) -> SavedCeiling:
+    """The MLP fitted on `train`'s states, at its best `validation` point, and what its fit saw."""
     train_pairs = future_pairs(train.root, train.repo_id, horizon)[:2]
     val_pairs = future_pairs(validation.root, validation.repo_id, horizon)[:2]
     width = train_pairs[0].shape[1]
@@ -69,7 +75,15 @@ def fit_ceiling(
         "fit": asdict(cfg),
         "curve": curve,
     }
-    return StateCeilingPredictor(model, (width - 2) // 2, name), fit
+    return SavedCeiling(model, (width - 2) // 2, False, name, fit)
+
+
+def ceiling_predictor(ceiling: SavedCeiling, dataset: DatasetRef) -> Predictor:
+    """The ceiling evaluated on `dataset` (the privileged one looks up the perception of its frames)."""
+    if ceiling.privileged:
+        features = privileged_features(dataset.root, dataset.repo_id)
+        return PrivilegedCeilingPredictor(ceiling.model, ceiling.history_length, features, ceiling.name)
+    return StateCeilingPredictor(ceiling.model, ceiling.history_length, ceiling.name)
 
 
 @dataclass
@@ -80,7 +94,8 @@ class CeilingConfig:
     validation: DatasetRef = field(default_factory=DatasetRef)
     # Recordings it is evaluated on, as `autotraces-eval` evaluates a checkpoint.
     dataset: DatasetRef = field(default_factory=DatasetRef)
-    # Folder for metrics, tables, predictions and plots (as autotraces-eval writes them) and fit.json.
+    # Folder for metrics, tables, predictions and plots (as autotraces-eval writes them) and the fitted
+    # ceiling in OUT/ceiling/ (what `autotraces-eval --closed_loop=true --policy.path=OUT/ceiling` drives).
     output_dir: str = "outputs/ceiling"
     # Horizons T to evaluate (the MLP is fitted up to the longest).
     horizons: list[int] = field(default_factory=lambda: [5, 8, 10])
@@ -122,15 +137,11 @@ def main(cfg: CeilingConfig) -> None:
         if not (Path(ref.root) / "meta" / "info.json").is_file():
             raise EvalError(f"--{option}.root={ref.root!r} is no LeRobotDataset (no meta/info.json).")
     check_options(eval_cfg := _eval_config(cfg))
-    if cfg.privileged:
-        ceiling = fit_privileged_ceiling(cfg.train, cfg.validation, max(cfg.horizons), cfg.fit, _name(cfg))
-        predictor, fit = ceiling.predictor(cfg.dataset), {**ceiling.fit, "fit": asdict(cfg.fit)}
-    else:
-        predictor, fit = fit_ceiling(cfg.train, cfg.validation, max(cfg.horizons), cfg.fit, _name(cfg))
+    fit = fit_privileged_ceiling if cfg.privileged else fit_ceiling
+    ceiling = fit(cfg.train, cfg.validation, max(cfg.horizons), cfg.fit, _name(cfg))
     out = Path(cfg.output_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_atomic(out / "fit.json", json.dumps(fit, indent=2))
-    log_open_loop(evaluate(eval_cfg, predictor=predictor))
+    save_ceiling(out / CEILING_FOLDER, ceiling)
+    log_open_loop(evaluate(eval_cfg, predictor=ceiling_predictor(ceiling, cfg.dataset)))
 
 
 if __name__ == "__main__":
