@@ -1,0 +1,176 @@
+"""Do recovery recordings help a policy drive? Both ceilings, fitted on a plain world and on the same world
+recorded with recovery (starts off the route, DART-style pushes the planner corrects), drive the same
+validation seeds of the trained families.
+
+The ceilings are the cheap judge: fitted in seconds and driven in minutes, they show whether recordings
+hold what closed loop asks before a VLM is trained on them. The seeds are validation seeds (5000 on, as the
+suites' closed-loop learning curves), never a suite's reported ones.
+
+    python benchmarks/recovery_ceilings.py --episodes=56 --output_dir=outputs/recovery_ceilings
+
+Writes OUT/recovery_ceilings.json and prints a Markdown table (about 30 min on 2 cores: two worlds, their
+conversion, four fits and five closed-loop runs; `--plain_raw` reuses a plain world already generated with
+the same episodes and seed, e.g. a suite's raw/scenes).
+"""
+
+import argparse
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from conversion.convert import ConvertConfig, convert
+from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, is_ceiling, load_ceiling, save_ceiling
+from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, evaluate_closed_loop_tasks, task_list
+from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef
+from lerobot_autotraces.eval.metrics import paired_difference
+from lerobot_autotraces.eval.privileged_ceiling import fit_privileged_ceiling
+from lerobot_autotraces.eval.state_ceiling import fit_ceiling
+from lerobot_autotraces.world.export import MANIFEST, WorldConfig, generate
+from lerobot_autotraces.world.recovery import RecoverySettings
+
+WORLDS = ("plain", "recovery")
+CEILINGS = {"state": fit_ceiling, "privileged": fit_privileged_ceiling}
+REFERENCES = ("straight_to_goal",)
+
+
+def _dataset(raw: Path, out: Path, name: str, args, recovery: RecoverySettings) -> Path:
+    """The world's recordings under `raw` (generated unless present) converted into OUT/data/<name>."""
+    if not (raw / MANIFEST).is_file():
+        generate(
+            WorldConfig(
+                output_dir=raw,
+                format="scand",
+                episodes=args.episodes,
+                families=args.families,
+                seed=args.world_seed,
+                workers=args.workers,
+                recovery=recovery,
+                overwrite=True,
+            )
+        )
+    data = out / "data" / name
+    if not (data / "conversion_report.json").is_file():
+        convert(
+            ConvertConfig(
+                source="scand",
+                raw_dir=raw,
+                output_dir=data,
+                seed=args.world_seed,
+                workers=args.workers,
+                repo_id=f"recovery_ceilings/{name}",
+                test_fraction=0.25,
+                val_fraction=0.15,
+                overwrite=True,
+            )
+        )
+    return data
+
+
+def _ceiling(data: Path, folder: Path, kind: str, horizon: int) -> dict:
+    """Fit (once) the `kind` ceiling on the world's train split at its best validation point."""
+    if not is_ceiling(folder):
+        train, val = (DatasetRef(root=str(data / split), repo_id=f"x/{split}") for split in ("train", "val"))
+        save_ceiling(folder, CEILINGS[kind](train, val, horizon, CeilingFitConfig(), f"{kind}_ceiling"))
+    fit = load_ceiling(folder).fit
+    best = min(fit["curve"], key=lambda point: point["val_L2"])
+    return {"train_samples": fit["train_samples"], "val_L2": best["val_L2"], "train_L2": best["train_L2"]}
+
+
+def _drive(out: Path, args, policy: str | None = None, baseline: str | None = None) -> dict:
+    cfg = EvalConfig(
+        closed_loop=True,
+        tasks=args.tasks,
+        episodes=args.closed_loop_episodes,
+        seed=args.seed,
+        episode_time_s=args.episode_time_s,
+        policy=PolicyRef(path=policy),
+        baseline=baseline,
+        output_dir=str(out),
+    )
+    return evaluate_closed_loop_tasks(cfg)["results"]
+
+
+def _success(folder: Path, tasks: list[str]) -> np.ndarray:
+    """Success of every episode, family by family, in seed order."""
+    rows = []
+    for task in tasks:
+        episodes = [json.loads(line) for line in (folder / task / EPISODES_FILE).read_text().splitlines()]
+        rows += [float(r["metrics"]["success"]) for r in sorted(episodes, key=lambda r: r["seed"])]
+    return np.array(rows)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--episodes", type=int, default=56, help="recordings per world")
+    parser.add_argument("--families", default="corridor,plaza,street", help="families recorded")
+    parser.add_argument("--world_seed", type=int, default=0, help="seed of both worlds and their splits")
+    parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--start_offset_m", type=float, default=1.0, help="recovery: start displaced (m)")
+    parser.add_argument("--start_yaw_deg", type=float, default=30.0, help="recovery: start turned (deg)")
+    parser.add_argument("--push_interval_s", type=float, default=8.0, help="recovery: mean s between pushes")
+    parser.add_argument("--push_duration_s", type=float, default=1.0, help="recovery: each push (s)")
+    parser.add_argument("--push_turn_rate", type=float, default=0.6, help="recovery: push (rad/s)")
+    parser.add_argument("--horizon", type=int, default=10, help="waypoints predicted (T)")
+    parser.add_argument("--tasks", default=None, help="closed-loop families (default: --families)")
+    parser.add_argument("--closed_loop_episodes", type=int, default=16, help="episodes per family")
+    parser.add_argument("--seed", type=int, default=5000, help="first closed-loop seed (validation)")
+    parser.add_argument("--episode_time_s", type=float, default=120.0)
+    parser.add_argument("--plain_raw", default=None, help="an existing plain world folder to reuse")
+    parser.add_argument("--output_dir", default="outputs/recovery_ceilings")
+    args = parser.parse_args()
+    args.tasks = args.tasks or args.families
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    out = Path(args.output_dir)
+    recovery = RecoverySettings(
+        start_offset_m=args.start_offset_m,
+        start_yaw_deg=args.start_yaw_deg,
+        push_interval_s=args.push_interval_s,
+        push_duration_s=args.push_duration_s,
+        push_turn_rate=args.push_turn_rate,
+    )
+    plain = Path(args.plain_raw) if args.plain_raw else out / "raw" / "plain"
+    raws = {"plain": plain, "recovery": out / "raw" / "recovery"}
+    tasks = task_list(args.tasks)
+    rows, closed = [], out / "closed"
+    for reference in REFERENCES:
+        _drive(closed / reference, args, baseline=reference)
+    for world in WORLDS:
+        settings = recovery if world == "recovery" else RecoverySettings()
+        data = _dataset(raws[world], out, world, args, settings)
+        for kind in CEILINGS:
+            folder = out / "ceilings" / world / kind
+            row = {"world": world, "ceiling": kind, **_ceiling(data, folder, kind, args.horizon)}
+            results = _drive(closed / world / kind, args, policy=str(folder))
+            row["success"] = {task: results[task]["metrics"]["success"]["mean"] for task in tasks}
+            row["success_all"] = float(_success(closed / world / kind, tasks).mean())
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+    paired = {}
+    for kind in CEILINGS:
+        a, b = (_success(closed / world / kind, tasks) for world in ("recovery", "plain"))
+        d = paired_difference(a, b, np.arange(len(a)), lower_is_better=False)
+        paired[kind] = {"mean": d.mean, "ci": d.ci, "beats": d.beats}
+    references = {r: float(_success(closed / r, tasks).mean()) for r in REFERENCES}
+    report = {"settings": vars(args), "recovery": recovery.__dict__, "rows": rows, "paired": paired}
+    report["references"] = references
+    (out / "recovery_ceilings.json").write_text(json.dumps(report, indent=2) + "\n")
+    print(f"\nClosed loop: {args.closed_loop_episodes} episodes per family of {tasks} from seed {args.seed}")
+    header = " | ".join(tasks)
+    print(f"| world | ceiling | train samples | val L2@T (own val split) | success {header} | all |")
+    print("|---|---|---|---|" + "---|" * (len(tasks) + 1))
+    for row in rows:
+        cells = " | ".join(f"{row['success'][t]:.2f}" for t in tasks)
+        print(
+            f"| {row['world']} | {row['ceiling']} | {row['train_samples']} | {row['val_L2']:.3f} | {cells} "
+            f"| {row['success_all']:.2f} |"
+        )
+    for name, value in references.items():
+        print(f"| reference | {name} | - | - | " + " | ".join("" for _ in tasks) + f" | {value:.2f} |")
+    for kind, d in paired.items():
+        print(f"recovery - plain, {kind}: {d['mean']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]")
+
+
+if __name__ == "__main__":
+    main()
