@@ -24,6 +24,7 @@ from ..jsonl_log import write_atomic
 from ..setting_ranges import Range, check_fields
 from .dataset_checks import read_columns
 from .metrics import EvalError
+from .predictors import HorizonPrediction
 
 logger = logging.getLogger(__name__)
 
@@ -113,6 +114,25 @@ class StateMLP(nn.Module):
     def forward(self, state: torch.Tensor) -> torch.Tensor:
         out = self.net((state - self.state_mean) / self.state_std)
         return out.reshape(*state.shape[:-1], self.horizon, 2) * self.future_scale
+
+
+def ceiling_predictions(
+    model: StateMLP, batch: dict, horizons: list[int], perception: np.ndarray | None = None
+) -> dict[int, HorizonPrediction]:
+    """The MLP's answer to an evaluation batch at each horizon: its `observation.state` (the last frame's,
+    for a stacked one), followed by `perception` (B, P) for the privileged ceiling."""
+    if max(horizons) > model.horizon:
+        raise EvalError(f"the ceiling was fitted up to T = {model.horizon}, not {max(horizons)}.")
+    state = batch[STATE_KEY].float()
+    state = state[:, -1] if state.dim() == 3 else state
+    inputs = state if perception is None else torch.cat([state, torch.from_numpy(perception)], 1)
+    with torch.no_grad():
+        longest = model(inputs).numpy()
+    size = state.shape[0]
+    return {
+        h: HorizonPrediction(longest[:, :h], np.ones(size, dtype=bool), np.zeros(size, dtype=int))
+        for h in horizons
+    }
 
 
 def _l2(model: StateMLP, states: np.ndarray, futures: np.ndarray) -> float:

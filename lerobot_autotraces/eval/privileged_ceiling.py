@@ -20,16 +20,22 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
-import torch
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from ..backbones.world_vision import visible_column_angles
-from ..dataset_contract import IMAGE_SHAPE, STATE_KEY
+from ..dataset_contract import IMAGE_SHAPE
 from ..world.export import MANIFEST, bag_start_s
 from ..world.recovery import RecoverySettings
 from ..world.scenes import make_scene
 from ..world.simulate import Episode, SimulationSettings, simulate
-from .ceiling_fit import CeilingFitConfig, SavedCeiling, StateMLP, fit_state_mlp, future_pairs
+from .ceiling_fit import (
+    CeilingFitConfig,
+    SavedCeiling,
+    StateMLP,
+    ceiling_predictions,
+    fit_state_mlp,
+    future_pairs,
+)
 from .dataset_checks import EPISODE_SOURCES
 from .evaluate import DatasetRef
 from .metrics import EvalError
@@ -152,18 +158,8 @@ class PrivilegedCeilingPredictor(Predictor):
         self.state_width = 2 * history_length + 2
 
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
-        if max(horizons) > self.model.horizon:
-            raise EvalError(f"the ceiling was fitted up to T = {self.model.horizon}, not {max(horizons)}.")
-        state = batch[STATE_KEY].float()
-        state = state[:, -1] if state.dim() == 3 else state
         seen = np.stack([self.features[int(i)] for i in batch["index"]])
-        with torch.no_grad():
-            longest = self.model(torch.cat([state, torch.from_numpy(seen)], 1)).numpy()
-        size = state.shape[0]
-        return {
-            h: HorizonPrediction(longest[:, :h], np.ones(size, dtype=bool), np.zeros(size, dtype=int))
-            for h in horizons
-        }
+        return ceiling_predictions(self.model, batch, horizons, perception=seen)
 
 
 def fit_privileged_ceiling(

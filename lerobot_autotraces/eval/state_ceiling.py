@@ -13,12 +13,16 @@ import logging
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-import numpy as np
-import torch
-
 from ..cli import command
-from ..dataset_contract import STATE_KEY
-from .ceiling_fit import CeilingFitConfig, SavedCeiling, StateMLP, fit_state_mlp, future_pairs, save_ceiling
+from .ceiling_fit import (
+    CeilingFitConfig,
+    SavedCeiling,
+    StateMLP,
+    ceiling_predictions,
+    fit_state_mlp,
+    future_pairs,
+    save_ceiling,
+)
 from .evaluate import BAD_INPUT, DatasetRef, EvalConfig, check_options, evaluate, log_open_loop
 from .metrics import EvalError
 from .predictors import HorizonPrediction, Predictor
@@ -46,17 +50,7 @@ class StateCeilingPredictor(Predictor):
         self.state_width = 2 * history_length + 2
 
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
-        if max(horizons) > self.model.horizon:
-            raise EvalError(f"the ceiling was fitted up to T = {self.model.horizon}, not {max(horizons)}.")
-        state = batch[STATE_KEY].float()
-        state = state[:, -1] if state.dim() == 3 else state
-        with torch.no_grad():
-            longest = self.model(state).numpy()
-        size = state.shape[0]
-        return {
-            h: HorizonPrediction(longest[:, :h], np.ones(size, dtype=bool), np.zeros(size, dtype=int))
-            for h in horizons
-        }
+        return ceiling_predictions(self.model, batch, horizons)
 
 
 def fit_ceiling(
