@@ -78,7 +78,7 @@ def _ceiling(data: Path, folder: Path, kind: str, horizon: int) -> dict:
     return {"train_samples": fit["train_samples"], "val_L2": best["val_L2"], "train_L2": best["train_L2"]}
 
 
-def _drive(out: Path, args, policy: str | None = None, baseline: str | None = None) -> dict:
+def drive(out: Path, args, policy: str | None = None, baseline: str | None = None) -> dict:
     cfg = EvalConfig(
         closed_loop=True,
         tasks=args.tasks,
@@ -92,7 +92,7 @@ def _drive(out: Path, args, policy: str | None = None, baseline: str | None = No
     return evaluate_closed_loop_tasks(cfg)["results"]
 
 
-def _success(folder: Path, tasks: list[str]) -> np.ndarray:
+def episode_success(folder: Path, tasks: list[str]) -> np.ndarray:
     """Success of every episode, family by family, in seed order."""
     rows = []
     for task in tasks:
@@ -135,24 +135,24 @@ def main() -> None:
     tasks = task_list(args.tasks)
     rows, closed = [], out / "closed"
     for reference in REFERENCES:
-        _drive(closed / reference, args, baseline=reference)
+        drive(closed / reference, args, baseline=reference)
     for world in WORLDS:
         settings = recovery if world == "recovery" else RecoverySettings()
         data = _dataset(raws[world], out, world, args, settings)
         for kind in CEILINGS:
             folder = out / "ceilings" / world / kind
             row = {"world": world, "ceiling": kind, **_ceiling(data, folder, kind, args.horizon)}
-            results = _drive(closed / world / kind, args, policy=str(folder))
+            results = drive(closed / world / kind, args, policy=str(folder))
             row["success"] = {task: results[task]["metrics"]["success"]["mean"] for task in tasks}
-            row["success_all"] = float(_success(closed / world / kind, tasks).mean())
+            row["success_all"] = float(episode_success(closed / world / kind, tasks).mean())
             rows.append(row)
             print(json.dumps(row), flush=True)
     paired = {}
     for kind in CEILINGS:
-        a, b = (_success(closed / world / kind, tasks) for world in ("recovery", "plain"))
+        a, b = (episode_success(closed / world / kind, tasks) for world in ("recovery", "plain"))
         d = paired_difference(a, b, np.arange(len(a)), lower_is_better=False)
         paired[kind] = {"mean": d.mean, "ci": d.ci, "beats": d.beats}
-    references = {r: float(_success(closed / r, tasks).mean()) for r in REFERENCES}
+    references = {r: float(episode_success(closed / r, tasks).mean()) for r in REFERENCES}
     report = {"settings": vars(args), "recovery": recovery.__dict__, "rows": rows, "paired": paired}
     report["references"] = references
     (out / "recovery_ceilings.json").write_text(json.dumps(report, indent=2) + "\n")

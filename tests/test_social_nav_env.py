@@ -18,6 +18,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.utils import env_to_policy_features
 
 from conversion.convert import ConvertConfig, convert
+from lerobot_autotraces.dataset_contract import to_frame
 from lerobot_autotraces.envs import SocialNavEnv, check_policy_features
 from lerobot_autotraces.envs.motion import arc_command
 from lerobot_autotraces.envs.observation import ContractCamera
@@ -167,6 +168,26 @@ def test_the_states_goal_follows_the_route():
     observation, _ = env.reset(seed=2)
     goal = observation["agent_pos"][-2:]
     assert 0 < np.linalg.norm(goal) <= 33.0 + 1e-3
+
+
+def test_the_expert_future_labels_a_visited_state_and_leaves_the_episode_alone():
+    env, twin = SocialNavEnv("plaza"), SocialNavEnv("plaza")
+    env.reset(seed=3), twin.reset(seed=3)
+    for _ in range(2):  # drive off the expert's states: the label is the planner's way back from here
+        env.step(np.array([0.8, 0.3, 0.3])), twin.step(np.array([0.8, 0.3, 0.3]))
+    future = env.expert_future(4)
+    assert future.shape == (4, 2) and future.dtype == np.float32
+    start = env.world_truth().pose
+    for k in range(4):  # the label is where the expert really drives the robot, people reacting
+        observation, *_ = env.step(env.expert_action())
+        assert to_frame(env.world_truth().pose[:2], start) == pytest.approx(future[k], abs=1e-5)
+    for _ in range(4):  # and labelling changed nothing of the episode itself
+        seen, *_ = twin.step(twin.expert_action())
+    np.testing.assert_array_equal(seen["agent_pos"], observation["agent_pos"])
+    np.testing.assert_array_equal(seen["pixels"]["front"], observation["pixels"]["front"])
+    short = SocialNavEnv("corridor")
+    short.reset(options={"scene": _corridor(length=4.0)})
+    assert short.expert_future(20) is None  # the goal comes first: no label of that length exists
 
 
 def test_an_episode_ends_at_the_goal():

@@ -16,6 +16,7 @@ episode log grows with the episode (`_GrowingRows`), never with its time limit, 
 nothing until an episode runs that long.
 """
 
+import copy
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -25,6 +26,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from lerobot_autotraces.dataset_contract import to_frame
 from lerobot_autotraces.setting_ranges import Range, check_ranges
 from lerobot_autotraces.world.pedestrians import Crowd
 from lerobot_autotraces.world.planner import rollout
@@ -258,6 +260,22 @@ class SocialNavEnv(gym.Env):
             crowd.radii,
             1.0 / self.fps,
         )
+
+    def expert_future(self, horizon: int) -> np.ndarray | None:
+        """(horizon, 2) waypoints, in the robot's frame now, that the world's planner would drive over the
+        next `horizon` steps from this very state (people reacting as they would): the expert's label for a
+        state a policy led the robot into (DAgger). Run on a copy, so this episode goes on untouched; None
+        when the expert's drive ends first (goal reached, contact or time limit)."""
+        if self._scene is None:
+            raise RuntimeError("call reset() before expert_future()")
+        twin = copy.deepcopy(self)
+        start, points = self._pose.copy(), []
+        for _ in range(horizon):
+            _, _, terminated, truncated, _ = twin.step(twin.expert_action())
+            points.append(to_frame(twin._pose[:2], start))
+            if (terminated or truncated) and len(points) < horizon:
+                return None
+        return np.stack(points).astype(np.float32)
 
     def world_truth(self) -> WorldTruth:
         """What the simulator knows now, for drivers that read privileged perception (never a policy's

@@ -140,7 +140,7 @@ def privileged_features(root: str, repo_id: str) -> dict[int, np.ndarray]:
     return features
 
 
-def _pairs(ref: DatasetRef, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+def privileged_pairs(ref: DatasetRef, horizon: int) -> tuple[np.ndarray, np.ndarray]:
     states, futures, indices = future_pairs(ref.root, ref.repo_id, horizon)
     features = privileged_features(ref.root, ref.repo_id)
     return np.concatenate([states, np.stack([features[int(i)] for i in indices])], 1), futures
@@ -166,7 +166,7 @@ def fit_privileged_ceiling(
     train: DatasetRef, validation: DatasetRef, horizon: int, cfg: CeilingFitConfig, name: str = PRIVILEGED
 ) -> SavedCeiling:
     """Fit on `train`'s states and perception; keep the best `validation` point (L2 at `horizon`)."""
-    train_pairs, val_pairs = _pairs(train, horizon), _pairs(validation, horizon)
+    train_pairs, val_pairs = privileged_pairs(train, horizon), privileged_pairs(validation, horizon)
     if val_pairs[0].shape[1] != train_pairs[0].shape[1]:
         raise EvalError(f"{train.root} and {validation.root} hold states of other widths.")
     model, curve = fit_state_mlp(train_pairs, val_pairs, cfg)

@@ -1,0 +1,169 @@
+"""Do expert labels on the states a policy visits (DAgger) make the ceilings drive?
+
+Both ceilings are first fitted on the world's recordings (the expert's own states). Each round then lets
+the last fitted ceiling drive episodes of the trained families on collection seeds, labels every state it
+visits with the future the world's planner would drive from there (`SocialNavEnv.expert_future`, run on a
+copy of the episode), adds those samples to the recordings and fits again (Ross et al., "A Reduction of
+Imitation Learning and Structured Prediction to No-Regret Online Learning", AISTATS 2011). Every round's
+ceiling drives the same validation seeds (5000 on, as the suites' closed-loop learning curves); the
+collection seeds (20000 on) are disjoint from them and from every recording's.
+
+    python benchmarks/dagger_ceilings.py --data=outputs/recovery_ceilings/data/plain \
+        --output_dir=outputs/dagger_ceilings
+
+`--data` is a converted world (its train and val splits, e.g. `recovery_ceilings.py`'s OUT/data/plain).
+Writes OUT/dagger_ceilings.json (rewritten after every round, so a stopped run keeps what it measured and
+resumes from its saved rounds) and prints a Markdown table.
+"""
+
+import argparse
+import json
+import logging
+from pathlib import Path
+
+import numpy as np
+from recovery_ceilings import drive, episode_success
+from tqdm import tqdm
+
+from lerobot_autotraces.envs import AutoTracesSocialNavEnv, SocialNavEnv
+from lerobot_autotraces.eval.ceiling_fit import (
+    CeilingFitConfig,
+    SavedCeiling,
+    fit_state_mlp,
+    future_pairs,
+    is_ceiling,
+    load_ceiling,
+    save_ceiling,
+)
+from lerobot_autotraces.eval.closed_loop import task_list
+from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver
+from lerobot_autotraces.eval.evaluate import DatasetRef
+from lerobot_autotraces.eval.metrics import paired_difference
+from lerobot_autotraces.eval.privileged_ceiling import privileged_pairs
+from lerobot_autotraces.eval.privileged_perception import PERCEPTION_WIDTH, env_perception
+from lerobot_autotraces.jsonl_log import write_atomic
+from lerobot_autotraces.world.scenes import corpus_scene_seed
+
+KINDS = ("state", "privileged")
+
+
+def recorded_pairs(data: Path, kind: str, split: str, horizon: int) -> tuple[np.ndarray, np.ndarray]:
+    ref = DatasetRef(root=str(data / split), repo_id=f"x/{split}")
+    if kind == "privileged":
+        return privileged_pairs(ref, horizon)
+    return future_pairs(ref.root, ref.repo_id, horizon)[:2]
+
+
+def collect(
+    folder: Path, seeds: list[tuple[str, int]], horizon: int, max_steps: int
+) -> tuple[np.ndarray, ...]:
+    """(inputs, expert futures) of every state the ceiling in `folder` drives into on `seeds`."""
+    history = load_ceiling(folder).history_length
+    driver = CeilingDriver(folder, history)
+    inputs, futures = [], []
+    for family, seed in tqdm(seeds, desc=f"DAgger states ({driver.name})", unit="episode"):
+        env = SocialNavEnv(**AutoTracesSocialNavEnv(task=family, history_length=history).gym_kwargs)
+        observation, _ = env.reset(seed=seed)
+        for _ in range(max_steps):
+            future = env.expert_future(horizon)
+            if future is None:
+                break
+            state = observation["agent_pos"].astype(np.float32)
+            if driver.ceiling.privileged:
+                state = np.concatenate([state, env_perception(env)])
+            inputs.append(state)
+            futures.append(future)
+            batch = {"agent_pos": observation["agent_pos"][None]}
+            observation, _, terminated, truncated, _ = env.step(driver.act(batch, [env])[0])
+            if terminated or truncated:
+                break
+    return np.stack(inputs), np.stack(futures)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", required=True, help="converted world with train/ and val/ splits")
+    parser.add_argument("--rounds", type=int, default=4, help="DAgger rounds after the recordings-only fit")
+    parser.add_argument("--collect_episodes", type=int, default=48, help="collection episodes per round")
+    parser.add_argument("--collect_seed", type=int, default=20000, help="first collection seed")
+    parser.add_argument("--max_steps", type=int, default=60, help="states labelled per collection episode")
+    parser.add_argument("--kinds", default="state,privileged", help="ceilings to run")
+    parser.add_argument("--families", default="corridor,plaza,street", help="trained families")
+    parser.add_argument("--world_seed", type=int, default=0, help="the recordings' corpus seed")
+    parser.add_argument("--recordings", type=int, default=56, help="recordings in the world")
+    parser.add_argument("--horizon", type=int, default=10, help="waypoints predicted (T)")
+    parser.add_argument("--closed_loop_episodes", type=int, default=16, help="validation episodes per family")
+    parser.add_argument("--seed", type=int, default=5000, help="first validation seed")
+    parser.add_argument("--episode_time_s", type=float, default=120.0)
+    parser.add_argument("--output_dir", default="outputs/dagger_ceilings")
+    args = parser.parse_args()
+    args.tasks = args.families
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+    out, data, families = Path(args.output_dir), Path(args.data), task_list(args.families)
+    recorded = {corpus_scene_seed(args.world_seed, k) for k in range(args.recordings)}
+    validation = {args.seed + k for k in range(args.closed_loop_episodes * len(families))}
+    rows: list[dict] = []
+    for kind in args.kinds.split(","):
+        train, val = (recorded_pairs(data, kind, split, args.horizon) for split in ("train", "val"))
+        history = (train[0].shape[1] - (PERCEPTION_WIDTH if kind == "privileged" else 0) - 2) // 2
+        added = (np.zeros((0, train[0].shape[1]), np.float32), np.zeros((0, args.horizon, 2), np.float32))
+        for round_ in range(args.rounds + 1):
+            folder = out / kind / f"round_{round_}"
+            if round_:  # the last round's ceiling drives, the expert labels what it visits
+                start = args.collect_seed + (round_ - 1) * args.collect_episodes
+                seeds = [(families[k % len(families)], start + k) for k in range(args.collect_episodes)]
+                clash = {s for _, s in seeds} & (recorded | validation)
+                if clash:
+                    raise SystemExit(f"collection seeds {sorted(clash)} are recording or validation seeds")
+                cache = out / kind / f"states_{round_}.npz"
+                if not cache.is_file():
+                    states, futures = collect(
+                        out / kind / f"round_{round_ - 1}", seeds, args.horizon, args.max_steps
+                    )
+                    np.savez(cache, states=states, futures=futures)
+                new = np.load(cache)
+                added = (
+                    np.concatenate([added[0], new["states"]]),
+                    np.concatenate([added[1], new["futures"]]),
+                )
+            if not is_ceiling(folder):
+                pairs = (np.concatenate([train[0], added[0]]), np.concatenate([train[1], added[1]]))
+                model, curve = fit_state_mlp(pairs, val, CeilingFitConfig())
+                fit = {"train_samples": len(pairs[0]), "dagger_samples": len(added[0]), "curve": curve}
+                save_ceiling(
+                    folder, SavedCeiling(model, history, kind == "privileged", f"{kind}_dagger_{round_}", fit)
+                )
+            fit = load_ceiling(folder).fit
+            drive(out / "closed" / kind / f"round_{round_}", args, policy=str(folder))
+            success = episode_success(out / "closed" / kind / f"round_{round_}", families)
+            best = min(fit["curve"], key=lambda point: point["val_L2"])
+            row = {
+                "ceiling": kind,
+                "round": round_,
+                "dagger_samples": fit["dagger_samples"],
+                "val_L2": best["val_L2"],
+                "success": float(success.mean()),
+            }
+            if round_:
+                base = episode_success(out / "closed" / kind / "round_0", families)
+                d = paired_difference(success, base, np.arange(len(base)), lower_is_better=False)
+                row["minus_round_0"] = {"mean": d.mean, "ci": d.ci}
+            rows.append(row)
+            print(json.dumps(row), flush=True)
+            write_atomic(
+                out / "dagger_ceilings.json", json.dumps({"settings": vars(args), "rows": rows}, indent=2)
+            )
+    print(f"\nClosed loop: {args.closed_loop_episodes} validation episodes per family of {families}")
+    print("| ceiling | round | DAgger samples | val L2@T (m) | success | minus round 0 |")
+    print("|---|---|---|---|---|---|")
+    for row in rows:
+        diff = row.get("minus_round_0")
+        cell = f"{diff['mean']:+.3f} [{diff['ci'][0]:+.3f}, {diff['ci'][1]:+.3f}]" if diff else "-"
+        print(
+            f"| {row['ceiling']} | {row['round']} | {row['dagger_samples']} | {row['val_L2']:.3f} "
+            f"| {row['success']:.2f} | {cell} |"
+        )
+
+
+if __name__ == "__main__":
+    main()
