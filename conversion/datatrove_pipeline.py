@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 from lerobot_autotraces.dataset_contract import IMAGE_KEY, STATE_KEY
 
 from . import output
-from .convert import ConvertConfig
+from .config import ConvertConfig
 from .errors import ConversionError
 from .pipeline import MACHINE_SETTINGS, ShardPlan, assemble, fault, plan, worker_pool
 from .recording import Recording

@@ -23,7 +23,7 @@ from .sources import discover
 from .splits import SPLITS, assign_splits, read_split_file
 
 if TYPE_CHECKING:
-    from .convert import ConvertConfig
+    from .config import ConvertConfig
 
 logger = logging.getLogger(__name__)
 

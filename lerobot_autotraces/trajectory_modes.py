@@ -7,17 +7,36 @@ never branch on its name. A new mode is one class here.
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, ClassVar
+from typing import ClassVar, Protocol
 
 import torch
 from torch import Tensor
+from transformers import PreTrainedTokenizerBase
 
 from .generation import GeneratedSequences, TrajectoryPrediction, hold_last, point_answer_executed
+from .point_coordinates import PointCoordinates
+from .point_modules import PointHead
 from .text_trajectory import format_point, format_trajectory, parse_trajectory
 from .tokenization import POINT_TOKEN, TrajectoryTokenIds
 
-if TYPE_CHECKING:
-    from .modeling_autotraces import AutoTracesPolicy
+
+class TrajectoryNetwork(Protocol):
+    """What a mode needs of the model to read its answer back: generation, the last hidden states and the
+    point modules (the policy provides it; the modes never see the rest of it)."""
+
+    tokenizer: PreTrainedTokenizerBase
+    token_ids: TrajectoryTokenIds
+    point_head: PointHead
+    point_coordinates: PointCoordinates
+
+    @property
+    def max_new_tokens(self) -> int: ...
+
+    def decode_tokens(
+        self, inputs: dict[str, Tensor], max_new_tokens: int, allow_points: bool = True
+    ) -> GeneratedSequences: ...
+
+    def hidden_states(self, inputs: dict[str, Tensor]) -> Tensor: ...
 
 
 @dataclass
@@ -84,7 +103,7 @@ class TrajectoryMode:
         raise NotImplementedError
 
     def predict(
-        self, policy: "AutoTracesPolicy", inputs: dict[str, Tensor], horizons: Tensor
+        self, policy: TrajectoryNetwork, inputs: dict[str, Tensor], horizons: Tensor
     ) -> TrajectoryPrediction:
         """Greedy waypoints (B, max(horizons), 2) and execution flags for encoded questions."""
         raise NotImplementedError

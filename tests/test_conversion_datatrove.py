@@ -14,7 +14,8 @@ import pytest
 from lerobot.datasets import LeRobotDataset
 
 import conversion.datatrove_pipeline as datatrove_pipeline
-from conversion.convert import ConvertConfig, SlurmOptions, convert, main
+from conversion.config import ConvertConfig, SlurmOptions
+from conversion.convert import convert, main
 from conversion.errors import ConversionError
 from lerobot_autotraces.world import WorldConfig, generate
 

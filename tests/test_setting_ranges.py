@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from conversion.convert import CONVERT_RANGES, ConvertConfig
+from conversion.config import CONVERT_RANGES, ConvertConfig
 from conversion.errors import ConversionError
 from lerobot_autotraces.configuration_autotraces import SETTING_RANGES, AutoTracesConfig
 from lerobot_autotraces.cot.backends.openai_compatible import OPENAI_SETTING_RANGES, OpenAIConfig
