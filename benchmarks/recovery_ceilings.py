@@ -20,14 +20,13 @@ from pathlib import Path
 
 import numpy as np
 
-from conversion.convert import ConvertConfig, convert
 from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, is_ceiling, load_ceiling, save_ceiling
 from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, evaluate_closed_loop_tasks, task_list
 from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef
 from lerobot_autotraces.eval.metrics import paired_difference
 from lerobot_autotraces.eval.privileged_ceiling import fit_privileged_ceiling
 from lerobot_autotraces.eval.state_ceiling import fit_ceiling
-from lerobot_autotraces.world.export import MANIFEST, WorldConfig, generate
+from lerobot_autotraces.eval.synthetic_data import convert_world, record_world
 from lerobot_autotraces.world.recovery import RecoverySettings
 
 WORLDS = ("plain", "recovery")
@@ -37,34 +36,10 @@ REFERENCES = ("straight_to_goal",)
 
 def _dataset(raw: Path, out: Path, name: str, args, recovery: RecoverySettings) -> Path:
     """The world's recordings under `raw` (generated unless present) converted into OUT/data/<name>."""
-    if not (raw / MANIFEST).is_file():
-        generate(
-            WorldConfig(
-                output_dir=raw,
-                format="scand",
-                episodes=args.episodes,
-                families=args.families,
-                seed=args.world_seed,
-                workers=args.workers,
-                recovery=recovery,
-                overwrite=True,
-            )
-        )
+    record_world(raw, args.families, args.episodes, args.world_seed, args.workers, recovery)
     data = out / "data" / name
-    if not (data / "conversion_report.json").is_file():
-        convert(
-            ConvertConfig(
-                source="scand",
-                raw_dir=raw,
-                output_dir=data,
-                seed=args.world_seed,
-                workers=args.workers,
-                repo_id=f"recovery_ceilings/{name}",
-                test_fraction=0.25,
-                val_fraction=0.15,
-                overwrite=True,
-            )
-        )
+    splits = {"test_fraction": 0.25, "val_fraction": 0.15}
+    convert_world(raw, data, f"recovery_ceilings/{name}", args.world_seed, args.workers, **splits)
     return data
 
 

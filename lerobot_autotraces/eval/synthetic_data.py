@@ -15,6 +15,7 @@ from conversion.convert import ConvertConfig, convert
 from ..cot.annotate import AnnotateConfig, AnnotateDatasetConfig
 from ..cot.annotate import run as annotate
 from ..world.export import MANIFEST, WorldConfig, generate
+from ..world.recovery import RecoverySettings
 from ..world.scenes import corpus_scene_seed
 
 logger = logging.getLogger(__name__)
@@ -60,8 +61,16 @@ class SyntheticData:
     held_out_scene: Path
 
 
-def _world(folder: Path, families: str, episodes: int, seed: int, workers: int) -> None:
-    if (folder / "world_manifest.json").is_file():
+def record_world(
+    folder: Path,
+    families: str,
+    episodes: int,
+    seed: int,
+    workers: int,
+    recovery: RecoverySettings | None = None,
+) -> None:
+    """`autotraces-world` SCAND bags in `folder` (skipped when its manifest is there)."""
+    if (folder / MANIFEST).is_file():
         return
     generate(
         WorldConfig(
@@ -71,12 +80,14 @@ def _world(folder: Path, families: str, episodes: int, seed: int, workers: int) 
             families=families,
             seed=seed,
             workers=workers,
+            recovery=recovery or RecoverySettings(),
             overwrite=True,
         )
     )
 
 
-def _convert(raw: Path, out: Path, repo_id: str, spec: SyntheticDataSpec, **splits) -> None:
+def convert_world(raw: Path, out: Path, repo_id: str, seed: int, workers: int, **splits) -> None:
+    """`raw`'s bags converted into `out` (skipped when its report is there); `splits` are ConvertConfig's."""
     if (out / "conversion_report.json").is_file():
         return
     convert(
@@ -84,8 +95,8 @@ def _convert(raw: Path, out: Path, repo_id: str, spec: SyntheticDataSpec, **spli
             source="scand",
             raw_dir=raw,
             output_dir=out,
-            seed=spec.seed,
-            workers=spec.workers,
+            seed=seed,
+            workers=workers,
             repo_id=repo_id,
             overwrite=True,
             **splits,
@@ -128,23 +139,25 @@ def prepare_synthetic_data(
     """World -> convert -> annotate under `output_dir` (raw/, data/); returns the split roots."""
     raw, data = output_dir / "raw", output_dir / "data"
     logger.info("== synthetic world: %d recordings of %s", spec.episodes, spec.families)
-    _world(raw / "scenes", spec.families, spec.episodes, spec.seed, spec.workers)
-    _world(
+    record_world(raw / "scenes", spec.families, spec.episodes, spec.seed, spec.workers)
+    record_world(
         raw / "held_out_scene", spec.held_out_family, spec.held_out_episodes, spec.seed + 1000, spec.workers
     )
     logger.info("== convert")
-    _convert(
+    convert_world(
         raw / "scenes",
         data / "scenes",
         f"{repo_prefix}/scenes",
-        spec,
+        spec.seed,
+        spec.workers,
         test_fraction=spec.test_fraction,
         val_fraction=spec.val_fraction,
     )
     held_out_raw = raw / "held_out_scene"
     split_file = held_out_raw / "traj_names.txt"
     split_file.write_text("\n".join(sorted(p.stem for p in held_out_raw.glob("*.bag"))) + "\n")
-    _convert(held_out_raw, data / "held_out_scene", f"{repo_prefix}/held_out", spec, split_file=split_file)
+    held_out, repo_id = data / "held_out_scene", f"{repo_prefix}/held_out"
+    convert_world(held_out_raw, held_out, repo_id, spec.seed, spec.workers, split_file=split_file)
     result = SyntheticData(
         train=data / "scenes" / "train",
         val=data / "scenes" / "val",
