@@ -1,7 +1,7 @@
 """AutoTraces policy configuration (the `autotraces` policy type of lerobot-train)."""
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 from lerobot.configs.policies import PreTrainedConfig
@@ -16,6 +16,8 @@ from .trajectory_modes import trajectory_mode
 logger = logging.getLogger(__name__)
 
 DEFAULT_TASK = "Navigate to the goal while respecting the people around you."
+# Marks a setting that decides which weights exist and what they mean: an init_checkpoint must share it.
+MODULE_SETTING = {"module_setting": True}
 
 # The documented range of every setting that sizes memory or time (checked at construction, so also for
 # a checkpoint's config.json before any weight is allocated).
@@ -57,9 +59,9 @@ class AutoTracesConfig(PreTrainedConfig):
 
     # Backbone: a hub id or local directory of a LLaVA-NeXT-Video / LLaVA-OneVision checkpoint, or
     # `tiny` (random test model built in-process) or `smollm2` (embedded offline SmolLM2-135M default).
-    backbone: str = "smollm2"
+    backbone: str = field(default="smollm2", metadata=MODULE_SETTING)
     # Hub revision of the backbone (commit, branch or tag).
-    backbone_revision: str | None = None
+    backbone_revision: str | None = field(default=None, metadata=MODULE_SETTING)
     # Run custom modelling code shipped with a hub backbone (never needed for the supported families).
     # Command line only: never saved, and a checkpoint whose config.json sets it is refused.
     trust_remote_code: bool = False
@@ -76,7 +78,7 @@ class AutoTracesConfig(PreTrainedConfig):
     # Number of past waypoints L in `observation.state` (the goal follows them).
     history_length: int = 8
     # Longest horizon T the policy is trained and asked for.
-    max_horizon: int = 20
+    max_horizon: int = field(default=20, metadata=MODULE_SETTING)
     # Range [min, max] from which the training horizon T is drawn per sample (paper: 5..10).
     train_horizon_range: tuple[int, int] = (5, 10)
     # Horizon asked for by `select_action` / `predict_action_chunk` when the caller names none.
@@ -97,13 +99,14 @@ class AutoTracesConfig(PreTrainedConfig):
     text_decimals: int = 2
 
     # LoRA rank and alpha on the language model (paper: r = alpha = 32).
-    lora_r: int = 32
-    lora_alpha: int = 32
+    lora_r: int = field(default=32, metadata=MODULE_SETTING)
+    lora_alpha: int = field(default=32, metadata=MODULE_SETTING)
     # LoRA dropout.
     lora_dropout: float = 0.05
     # Regex of the language-model linear layers that get LoRA (the vision tower never does).
-    lora_target_modules: str = (
-        r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)"
+    lora_target_modules: str = field(
+        default=r".*language_model.*\.(q_proj|k_proj|v_proj|o_proj|gate_proj|up_proj|down_proj)",
+        metadata=MODULE_SETTING,
     )
     # Freeze the vision tower and projector; None = freeze only when they are pretrained.
     freeze_vision: bool | None = None
@@ -111,7 +114,7 @@ class AutoTracesConfig(PreTrainedConfig):
     # re-predictions (least recently used beyond; ~21 KB a frame on `smollm2`; 0 = recompute every time).
     frame_feature_cache_size: int = 20_000
     # Train the language-model output head (the paper's "text head").
-    train_text_head: bool = True
+    train_text_head: bool = field(default=True, metadata=MODULE_SETTING)
     # Recompute activations in backward to save memory.
     gradient_checkpointing: bool = False
     # Fold the LoRA deltas and new token rows into the weights they adapt while in eval() (train() unfolds
@@ -128,21 +131,21 @@ class AutoTracesConfig(PreTrainedConfig):
     compile_decode: bool = False
 
     # Sinusoidal frequencies per coordinate in the PointEncoder.
-    point_num_frequencies: int = 32
+    point_num_frequencies: int = field(default=32, metadata=MODULE_SETTING)
     # Longest wavelength of the sinusoidal encoding, in metres.
-    point_max_wavelength: float = 200.0
+    point_max_wavelength: float = field(default=200.0, metadata=MODULE_SETTING)
     # Shortest wavelength, in metres: finer features only encode the noise of fed-back predictions.
-    point_min_wavelength: float = 0.5
+    point_min_wavelength: float = field(default=0.5, metadata=MODULE_SETTING)
     # Add each waypoint's time step and the answer waypoints still to come to its PointEncoder input,
     # so the LLM closes an answer after exactly T points; False = the paper's coordinates-only encoder.
-    point_time_encoding: bool = True
+    point_time_encoding: bool = field(default=True, metadata=MODULE_SETTING)
     # What the PointEncoder reads and the PointHead regresses: `metres` (raw), `normalized` (divided by
     # the dataset's waypoint scale, saved with the checkpoint) or `increments` (the head regresses steps).
-    point_coordinates: str = "metres"
+    point_coordinates: str = field(default="metres", metadata=MODULE_SETTING)
     # Hidden width of the PointEncoder MLP.
-    point_encoder_hidden: int = 1024
+    point_encoder_hidden: int = field(default=1024, metadata=MODULE_SETTING)
     # Hidden width of the PointHead MLP.
-    point_head_hidden: int = 1024
+    point_head_hidden: int = field(default=1024, metadata=MODULE_SETTING)
 
     # Std (metres) of Gaussian noise added to the answer waypoints fed back as `<point>` inputs in stage-2
     # training (the targets stay exact), so the model cannot just continue the previous fed point and
@@ -361,3 +364,7 @@ def apply_dataset_metadata(config: AutoTracesConfig, dataset_meta: Any | None) -
             int(goal_steps),
             longest,
         )
+
+
+# The settings marked MODULE_SETTING, in declaration order.
+MODULE_SETTINGS = tuple(f.name for f in fields(AutoTracesConfig) if f.metadata.get("module_setting"))

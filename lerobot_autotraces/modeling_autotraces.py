@@ -27,7 +27,12 @@ from .checkpoint_files import (
     read_checkpoint_config,
     refuse_checkpoint_remote_code,
 )
-from .configuration_autotraces import SETTING_RANGES, AutoTracesConfig, apply_dataset_metadata
+from .configuration_autotraces import (
+    MODULE_SETTINGS,
+    SETTING_RANGES,
+    AutoTracesConfig,
+    apply_dataset_metadata,
+)
 from .dataset_contract import STATE_KEY
 from .frame_buffer import FrameBuffer
 from .frame_features import FrameFeatureCache, mean_colour_frames
@@ -48,23 +53,6 @@ logger = logging.getLogger(__name__)
 WEIGHTS_FILE = "model.safetensors"
 # Vision features of the live clip (B, frames, n, D), kept frame by frame since `reset()`.
 LIVE_FRAME_FEATURES_KEY = "autotraces.live_frame_features"
-# Settings that decide which weights exist and what they mean: an init_checkpoint must share them.
-MODULE_SETTINGS = (
-    "backbone",
-    "backbone_revision",
-    "lora_r",
-    "lora_alpha",
-    "lora_target_modules",
-    "train_text_head",
-    "point_num_frequencies",
-    "point_max_wavelength",
-    "point_min_wavelength",
-    "point_time_encoding",
-    "point_coordinates",
-    "point_encoder_hidden",
-    "point_head_hidden",
-    "max_horizon",
-)
 
 
 def _quantization_config(config: AutoTracesConfig):

@@ -33,11 +33,11 @@ from .batch_keys import (
 )
 from .chat_format import video_chat_template
 from .configuration_autotraces import AutoTracesConfig
-from .dataset_contract import ACTION_KEY, IMAGE_KEY, STATE_KEY
+from .dataset_contract import ACTION_KEY, STATE_KEY
 from .finite_inputs import check_finite
 from .geometry import compose_actions, split_state
 from .prompt import PromptBuilder
-from .prompt_settings import prompt_settings
+from .prompt_settings import PromptSettings
 from .rationale import batch_rationales, load_rationale_table
 from .tokenization import add_trajectory_tokens
 from .trajectory_modes import trajectory_mode
@@ -100,7 +100,7 @@ class AutoTracesRationaleStep(ProcessorStep):
 
 @dataclass
 @ProcessorStepRegistry.register(name="autotraces_prompt")
-class AutoTracesPromptStep(ProcessorStep):
+class AutoTracesPromptStep(PromptSettings, ProcessorStep):
     """Turns observations (and, in training, the action chunk or rationale) into VLM prompts.
 
     Every batch gets the questions: the prompt for T = `batch["info"]["horizon"]` (int, list or tensor)
@@ -109,20 +109,6 @@ class AutoTracesPromptStep(ProcessorStep):
     `train_horizon_range`, the answer appended); one with rationales, the stage-1 example. The video
     itself is left to the policy, which keeps past frames when a live loop sends one at a time.
     """
-
-    backbone: str = "smollm2"
-    backbone_revision: str | None = None
-    trajectory_mode: str = "point"
-    history_length: int = 8
-    max_horizon: int = 20
-    train_horizon_range: tuple[int, int] = (5, 10)
-    inference_horizon: int = 10
-    video_key: str = IMAGE_KEY
-    video_frames: int = 9
-    video_fps: float = 1.0
-    waypoint_spacing_s: float = 1.0
-    text_decimals: int = 2
-    default_task: str = ""
 
     _builder: PromptBuilder = field(init=False, repr=False)
 
@@ -242,21 +228,7 @@ class AutoTracesPromptStep(ProcessorStep):
         return compose_actions(chunk)[..., :2], real.sum(dim=1)
 
     def get_config(self) -> dict[str, Any]:
-        return {
-            "backbone": self.backbone,
-            "backbone_revision": self.backbone_revision,
-            "trajectory_mode": self.trajectory_mode,
-            "history_length": self.history_length,
-            "max_horizon": self.max_horizon,
-            "train_horizon_range": list(self.train_horizon_range),
-            "inference_horizon": self.inference_horizon,
-            "video_key": self.video_key,
-            "video_frames": self.video_frames,
-            "video_fps": self.video_fps,
-            "waypoint_spacing_s": self.waypoint_spacing_s,
-            "text_decimals": self.text_decimals,
-            "default_task": self.default_task,
-        }
+        return self.prompt_settings()
 
     def transform_features(
         self, features: dict[PipelineFeatureType, dict[str, PolicyFeature]]
@@ -266,7 +238,7 @@ class AutoTracesPromptStep(ProcessorStep):
 
 def make_prompt_step(config: AutoTracesConfig) -> AutoTracesPromptStep:
     """The prompt step a policy with this config expects (the policy shares its tokenizer)."""
-    return AutoTracesPromptStep(**prompt_settings(config))
+    return AutoTracesPromptStep(**PromptSettings.of(config).prompt_settings())
 
 
 def _dataset_root(config: AutoTracesConfig) -> str | None:

@@ -1,29 +1,57 @@
-"""The prompt step's settings a policy config implies, and the check that a batch was built with them."""
+"""The settings a prompt is built with, declared once: the prompt step holds them, saves them in
+`policy_preprocessor.json`, stamps them on every batch, and the policy checks a batch against its own."""
 
+from dataclasses import dataclass, fields
 from typing import Any
 
 from .batch_keys import PROMPT_SETTINGS_KEY
 from .configuration_autotraces import AutoTracesConfig
+from .dataset_contract import IMAGE_KEY
 
 
-def prompt_settings(config: AutoTracesConfig) -> dict[str, Any]:
-    """The prompt step's settings that a policy with this config expects, as its get_config() writes them."""
-    fps = config.dataset_fps or 1.0
-    return {
-        "backbone": config.backbone,
-        "backbone_revision": config.backbone_revision,
-        "trajectory_mode": config.trajectory_mode,
-        "history_length": config.history_length,
-        "max_horizon": config.max_horizon,
-        "train_horizon_range": list(config.train_horizon_range),
-        "inference_horizon": config.inference_horizon,
-        "video_key": config.video_key,
-        "video_frames": config.video_frames,
-        "video_fps": fps / config.video_frame_stride,
-        "waypoint_spacing_s": 1.0 / fps,
-        "text_decimals": config.text_decimals,
-        "default_task": config.default_task,
-    }
+@dataclass
+class PromptSettings:
+    """What shapes a prompt (the processor step's fields, as its saved config lists them)."""
+
+    # Backbone whose tokenizer and chat template write the prompt (`--policy.backbone`).
+    backbone: str = "smollm2"
+    # Hub revision of that backbone.
+    backbone_revision: str | None = None
+    # How the answer is written: point, text or fixed.
+    trajectory_mode: str = "point"
+    # Past waypoints in the question.
+    history_length: int = 8
+    # Longest horizon T a question may ask.
+    max_horizon: int = 20
+    # Training horizons T, drawn per sample (inclusive).
+    train_horizon_range: tuple[int, int] = (5, 10)
+    # T asked at inference unless the batch names one.
+    inference_horizon: int = 10
+    # Camera key whose clip the question shows.
+    video_key: str = IMAGE_KEY
+    # Frames of the clip.
+    video_frames: int = 9
+    # Their rate (Hz), as the chat template states it.
+    video_fps: float = 1.0
+    # Time between waypoints (s), as the question states it.
+    waypoint_spacing_s: float = 1.0
+    # Decimals of coordinates written as text.
+    text_decimals: int = 2
+    # Task line of a sample that names none.
+    default_task: str = ""
+
+    @classmethod
+    def of(cls, config: AutoTracesConfig) -> "PromptSettings":
+        """The settings a policy with this config expects (the rates follow from the dataset's)."""
+        fps = config.dataset_fps or 1.0
+        derived = {"video_fps": fps / config.video_frame_stride, "waypoint_spacing_s": 1.0 / fps}
+        names = [f.name for f in fields(cls)]
+        return cls(**{name: derived[name] if name in derived else getattr(config, name) for name in names})
+
+    def prompt_settings(self) -> dict[str, Any]:
+        """The settings as JSON values (the horizon range as a list), as saved and stamped on batches."""
+        values = {f.name: getattr(self, f.name) for f in fields(PromptSettings)}
+        return {**values, "train_horizon_range": list(values["train_horizon_range"])}
 
 
 def check_prompt_settings(batch: dict[str, Any], config: AutoTracesConfig) -> None:
@@ -36,7 +64,7 @@ def check_prompt_settings(batch: dict[str, Any], config: AutoTracesConfig) -> No
     used = batch.get(PROMPT_SETTINGS_KEY)
     if used is None:
         return
-    expected = prompt_settings(config)
+    expected = PromptSettings.of(config).prompt_settings()
     differ = {k: (used.get(k), v) for k, v in expected.items() if used.get(k) != v}
     if differ:
         listed = ", ".join(f"{k}={got!r} (policy: {want!r})" for k, (got, want) in differ.items())
