@@ -12,14 +12,14 @@ Writes OUT/ceiling_scaling.json and prints a Markdown table (minutes on 2 cores;
 once and reused).
 """
 
-import argparse
 import json
-import logging
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_autotraces.cli import command
 from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, fit_state_mlp, future_pairs
 from lerobot_autotraces.eval.evaluate import DatasetRef
 from lerobot_autotraces.eval.privileged_ceiling import privileged_features
@@ -38,14 +38,20 @@ def _inputs(ref: DatasetRef, horizon: int) -> tuple[np.ndarray, np.ndarray, np.n
     return inputs, futures, np.array([episode_of[int(i)] for i in indices])
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--episodes", type=int, default=56, help="recordings of the training families' world")
-    parser.add_argument("--horizon", type=int, default=10, help="waypoints predicted (T)")
-    parser.add_argument("--counts", default="4,8,16,all", help="train recordings per fit, comma-separated")
-    parser.add_argument("--output_dir", default="outputs/ceiling_scaling")
-    args = parser.parse_args()
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
+@dataclass
+class CeilingScalingConfig:
+    # Recordings of the training families' world.
+    episodes: int = 56
+    # Waypoints predicted (T).
+    horizon: int = 10
+    # Train recordings per fit, comma-separated (`all`: the whole train split).
+    counts: str = "4,8,16,all"
+    # Folder of the world, its conversion and ceiling_scaling.json.
+    output_dir: str = "outputs/ceiling_scaling"
+
+
+@command("ceiling_data_scaling")
+def main(args: CeilingScalingConfig) -> None:
     out = Path(args.output_dir)
     spec = SyntheticDataSpec(episodes=args.episodes, held_out_episodes=1, val_fraction=0.15, annotate=False)
     data = prepare_synthetic_data(spec, out, repo_prefix="ceiling_scaling")

@@ -9,22 +9,22 @@ ceiling drives the same validation seeds (5000 on, as the suites' closed-loop le
 collection seeds (20000 on) are disjoint from them and from every recording's.
 
     python benchmarks/dagger_ceilings.py --data=outputs/recovery_ceilings/data/plain \
-        --output_dir=outputs/dagger_ceilings
+        --kinds=privileged,state --output_dir=outputs/dagger_ceilings
 
 `--data` is a converted world (its train and val splits, e.g. `recovery_ceilings.py`'s OUT/data/plain).
 Writes OUT/dagger_ceilings.json (rewritten after every round, so a stopped run keeps what it measured and
 resumes from its saved rounds) and prints a Markdown table.
 """
 
-import argparse
 import json
-import logging
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
-from recovery_ceilings import drive, episode_success
+from recovery_ceilings import ValidationDrive, drive, episode_success
 from tqdm import tqdm
 
+from lerobot_autotraces.cli import command
 from lerobot_autotraces.envs import AutoTracesSocialNavEnv, SocialNavEnv
 from lerobot_autotraces.eval.ceiling_fit import (
     CeilingFitConfig,
@@ -80,28 +80,37 @@ def collect(
     return np.stack(inputs), np.stack(futures)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--data", required=True, help="converted world with train/ and val/ splits")
-    parser.add_argument("--rounds", type=int, default=4, help="DAgger rounds after the recordings-only fit")
-    parser.add_argument("--collect_episodes", type=int, default=48, help="collection episodes per round")
-    parser.add_argument("--collect_seed", type=int, default=20000, help="first collection seed")
-    parser.add_argument("--max_steps", type=int, default=60, help="states labelled per collection episode")
-    parser.add_argument("--kinds", default="state,privileged", help="ceilings to run")
-    parser.add_argument("--families", default="corridor,plaza,street", help="trained families")
-    parser.add_argument("--world_seed", type=int, default=0, help="the recordings' corpus seed")
-    parser.add_argument("--recordings", type=int, default=56, help="recordings in the world")
-    parser.add_argument("--horizon", type=int, default=10, help="waypoints predicted (T)")
-    parser.add_argument("--closed_loop_episodes", type=int, default=16, help="validation episodes per family")
-    parser.add_argument("--seed", type=int, default=5000, help="first validation seed")
-    parser.add_argument("--episode_time_s", type=float, default=120.0)
-    parser.add_argument("--output_dir", default="outputs/dagger_ceilings")
-    args = parser.parse_args()
-    args.tasks = args.families
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    out, data, families = Path(args.output_dir), Path(args.data), task_list(args.families)
+@dataclass
+class DaggerCeilingsConfig:
+    # A converted world with train/ and val/ splits (its raw recordings where it recorded them).
+    data: str = "outputs/recovery_ceilings/data/plain"
+    # DAgger rounds after the recordings-only fit.
+    rounds: int = 4
+    # Collection episodes per round, the trained families taken in turn.
+    collect_episodes: int = 48
+    # First collection seed (disjoint from the recordings' and the validation seeds; checked).
+    collect_seed: int = 20000
+    # Most states labelled per collection episode.
+    max_steps: int = 60
+    # Ceilings to run (comma-separated): state, privileged.
+    kinds: str = "state,privileged"
+    # The recordings' corpus seed (the collection seeds are checked against its scenes' seeds) ...
+    world_seed: int = 0
+    # ... and its number of recordings.
+    recordings: int = 56
+    # Waypoints predicted (T).
+    horizon: int = 10
+    # Where every round's ceiling drives (its tasks are the trained families collected on).
+    drive: ValidationDrive = field(default_factory=ValidationDrive)
+    # Folder of the rounds' ceilings, states, closed-loop runs and dagger_ceilings.json.
+    output_dir: str = "outputs/dagger_ceilings"
+
+
+@command("dagger_ceilings")
+def main(args: DaggerCeilingsConfig) -> None:
+    out, data, families = Path(args.output_dir), Path(args.data), task_list(args.drive.tasks)
     recorded = {corpus_scene_seed(args.world_seed, k) for k in range(args.recordings)}
-    validation = {args.seed + k for k in range(args.closed_loop_episodes * len(families))}
+    validation = {args.drive.seed + k for k in range(args.drive.episodes * len(families))}
     rows: list[dict] = []
     for kind in args.kinds.split(","):
         train, val = (recorded_pairs(data, kind, split, args.horizon) for split in ("train", "val"))
@@ -134,7 +143,7 @@ def main() -> None:
                     folder, SavedCeiling(model, history, kind == "privileged", f"{kind}_dagger_{round_}", fit)
                 )
             fit = load_ceiling(folder).fit
-            drive(out / "closed" / kind / f"round_{round_}", args, policy=str(folder))
+            drive(out / "closed" / kind / f"round_{round_}", args.drive, policy=str(folder))
             success = episode_success(out / "closed" / kind / f"round_{round_}", families)
             best = min(fit["curve"], key=lambda point: point["val_L2"])
             row = {
@@ -151,9 +160,9 @@ def main() -> None:
             rows.append(row)
             print(json.dumps(row), flush=True)
             write_atomic(
-                out / "dagger_ceilings.json", json.dumps({"settings": vars(args), "rows": rows}, indent=2)
+                out / "dagger_ceilings.json", json.dumps({"settings": asdict(args), "rows": rows}, indent=2)
             )
-    print(f"\nClosed loop: {args.closed_loop_episodes} validation episodes per family of {families}")
+    print(f"\nClosed loop: {args.drive.episodes} validation episodes per family of {families}")
     print("| ceiling | round | DAgger samples | val L2@T (m) | success | minus round 0 |")
     print("|---|---|---|---|---|---|")
     for row in rows:

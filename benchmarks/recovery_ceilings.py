@@ -6,20 +6,21 @@ The ceilings are the cheap judge: fitted in seconds and driven in minutes, they 
 hold what closed loop asks before a VLM is trained on them. The seeds are validation seeds (5000 on, as the
 suites' closed-loop learning curves), never a suite's reported ones.
 
-    python benchmarks/recovery_ceilings.py --episodes=56 --output_dir=outputs/recovery_ceilings
+    python benchmarks/recovery_ceilings.py --episodes=56 --recovery.start_offset_m=1 \
+        --recovery.start_yaw_deg=30 --output_dir=outputs/recovery_ceilings
 
 Writes OUT/recovery_ceilings.json and prints a Markdown table (about 30 min on 2 cores: two worlds, their
 conversion, four fits and five closed-loop runs; `--plain_raw` reuses a plain world already generated with
 the same episodes and seed, e.g. a suite's raw/scenes).
 """
 
-import argparse
 import json
-import logging
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from lerobot_autotraces.cli import command
 from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, is_ceiling, load_ceiling, save_ceiling
 from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, evaluate_closed_loop_tasks, task_list
 from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef
@@ -53,13 +54,28 @@ def _ceiling(data: Path, folder: Path, kind: str, horizon: int) -> dict:
     return {"train_samples": fit["train_samples"], "val_L2": best["val_L2"], "train_L2": best["train_L2"]}
 
 
-def drive(out: Path, args, policy: str | None = None, baseline: str | None = None) -> dict:
+@dataclass
+class ValidationDrive:
+    """Where every fitted ceiling drives: the same validation seeds of the trained families."""
+
+    # Closed-loop families (comma-separated).
+    tasks: str = "corridor,plaza,street"
+    # Episodes per family.
+    episodes: int = 16
+    # First seed (validation seeds, never a suite's reported ones).
+    seed: int = 5000
+    # An episode is truncated after this long (s).
+    episode_time_s: float = 120.0
+
+
+def drive(out: Path, on: ValidationDrive, policy: str | None = None, baseline: str | None = None) -> dict:
+    """One method (a ceiling folder or a reference) driven on `on`'s episodes into `out` (resumable)."""
     cfg = EvalConfig(
         closed_loop=True,
-        tasks=args.tasks,
-        episodes=args.closed_loop_episodes,
-        seed=args.seed,
-        episode_time_s=args.episode_time_s,
+        tasks=on.tasks,
+        episodes=on.episodes,
+        seed=on.seed,
+        episode_time_s=on.episode_time_s,
         policy=PolicyRef(path=policy),
         baseline=baseline,
         output_dir=str(out),
@@ -76,48 +92,46 @@ def episode_success(folder: Path, tasks: list[str]) -> np.ndarray:
     return np.array(rows)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--episodes", type=int, default=56, help="recordings per world")
-    parser.add_argument("--families", default="corridor,plaza,street", help="families recorded")
-    parser.add_argument("--world_seed", type=int, default=0, help="seed of both worlds and their splits")
-    parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--start_offset_m", type=float, default=1.0, help="recovery: start displaced (m)")
-    parser.add_argument("--start_yaw_deg", type=float, default=30.0, help="recovery: start turned (deg)")
-    parser.add_argument("--push_interval_s", type=float, default=8.0, help="recovery: mean s between pushes")
-    parser.add_argument("--push_duration_s", type=float, default=1.0, help="recovery: each push (s)")
-    parser.add_argument("--push_turn_rate", type=float, default=0.6, help="recovery: push (rad/s)")
-    parser.add_argument("--horizon", type=int, default=10, help="waypoints predicted (T)")
-    parser.add_argument("--tasks", default=None, help="closed-loop families (default: --families)")
-    parser.add_argument("--closed_loop_episodes", type=int, default=16, help="episodes per family")
-    parser.add_argument("--seed", type=int, default=5000, help="first closed-loop seed (validation)")
-    parser.add_argument("--episode_time_s", type=float, default=120.0)
-    parser.add_argument("--plain_raw", default=None, help="an existing plain world folder to reuse")
-    parser.add_argument("--output_dir", default="outputs/recovery_ceilings")
-    args = parser.parse_args()
-    args.tasks = args.tasks or args.families
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(message)s")
-    out = Path(args.output_dir)
-    recovery = RecoverySettings(
-        start_offset_m=args.start_offset_m,
-        start_yaw_deg=args.start_yaw_deg,
-        push_interval_s=args.push_interval_s,
-        push_duration_s=args.push_duration_s,
-        push_turn_rate=args.push_turn_rate,
-    )
+@dataclass
+class RecoveryCeilingsConfig:
+    # Recordings per world.
+    episodes: int = 56
+    # Scene families recorded (comma-separated).
+    families: str = "corridor,plaza,street"
+    # Seed of both worlds and their splits.
+    world_seed: int = 0
+    # Worker processes of the worlds and their conversion.
+    workers: int = 2
+    # The recovery world's settings, as autotraces-world's --recovery.* (at least one must be set).
+    recovery: RecoverySettings = field(default_factory=RecoverySettings)
+    # Waypoints predicted (T).
+    horizon: int = 10
+    # Where every ceiling drives.
+    drive: ValidationDrive = field(default_factory=ValidationDrive)
+    # An existing plain world (the same episodes and seed) to reuse, e.g. a suite's raw/scenes.
+    plain_raw: str | None = None
+    # Folder of the worlds, the fits, the closed-loop runs and recovery_ceilings.json.
+    output_dir: str = "outputs/recovery_ceilings"
+
+
+@command("recovery_ceilings", bad_input=(ValueError,))
+def main(args: RecoveryCeilingsConfig) -> None:
+    out, recovery = Path(args.output_dir), args.recovery
+    if not recovery.active:
+        raise ValueError("set the recovery world's --recovery.* (e.g. --recovery.start_offset_m=1)")
     plain = Path(args.plain_raw) if args.plain_raw else out / "raw" / "plain"
     raws = {"plain": plain, "recovery": out / "raw" / "recovery"}
-    tasks = task_list(args.tasks)
+    tasks = task_list(args.drive.tasks)
     rows, closed = [], out / "closed"
     for reference in REFERENCES:
-        drive(closed / reference, args, baseline=reference)
+        drive(closed / reference, args.drive, baseline=reference)
     for world in WORLDS:
         settings = recovery if world == "recovery" else RecoverySettings()
         data = _dataset(raws[world], out, world, args, settings)
         for kind in CEILINGS:
             folder = out / "ceilings" / world / kind
             row = {"world": world, "ceiling": kind, **_ceiling(data, folder, kind, args.horizon)}
-            results = drive(closed / world / kind, args, policy=str(folder))
+            results = drive(closed / world / kind, args.drive, policy=str(folder))
             row["success"] = {task: results[task]["metrics"]["success"]["mean"] for task in tasks}
             row["success_all"] = float(episode_success(closed / world / kind, tasks).mean())
             rows.append(row)
@@ -128,10 +142,10 @@ def main() -> None:
         d = paired_difference(a, b, np.arange(len(a)), lower_is_better=False)
         paired[kind] = {"mean": d.mean, "ci": d.ci, "beats": d.beats}
     references = {r: float(episode_success(closed / r, tasks).mean()) for r in REFERENCES}
-    report = {"settings": vars(args), "recovery": recovery.__dict__, "rows": rows, "paired": paired}
+    report = {"settings": asdict(args), "rows": rows, "paired": paired}
     report["references"] = references
     (out / "recovery_ceilings.json").write_text(json.dumps(report, indent=2) + "\n")
-    print(f"\nClosed loop: {args.closed_loop_episodes} episodes per family of {tasks} from seed {args.seed}")
+    print(f"\nClosed loop: {args.drive.episodes} episodes per family of {tasks} from seed {args.drive.seed}")
     header = " | ".join(tasks)
     print(f"| world | ceiling | train samples | val L2@T (own val split) | success {header} | all |")
     print("|---|---|---|---|" + "---|" * (len(tasks) + 1))
