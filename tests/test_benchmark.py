@@ -19,6 +19,7 @@ from .policy_helpers import TINY_ACT_ARGS
 TINY_TRAIN = [*TRAIN_ARGS, "--steps=2", "--save_freq=2"]
 
 
+@pytest.mark.slow
 def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_path):
     data = DatasetSpec(name="sample", root=sample_dataset_root, repo_id="local/sample")
     tiny_autotraces = ["--policy.type=autotraces", "--policy.backbone=tiny", "--policy.video_frames=2"]
@@ -127,6 +128,7 @@ def _wait_for(path, process, timeout_s=300.0):
         time.sleep(0.05)
 
 
+@pytest.mark.slow
 def test_a_killed_training_is_resumed_not_published(sample_dataset_root, tmp_path):
     data = DatasetSpec(name="sample", root=sample_dataset_root, repo_id="local/sample")
     train_args = [
@@ -198,6 +200,7 @@ def test_the_training_progress_bar_reads_lerobot_train_s_step_counter():
     assert logged_step("Creating dataset; no counter here") is None
 
 
+@pytest.mark.slow
 def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
     sample_dataset_root, tmp_path, caplog
 ):

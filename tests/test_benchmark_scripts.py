@@ -24,6 +24,7 @@ def _run(script: str, *args: str, backbone: str | None = "tiny") -> None:
     assert result.returncode == 0, result.stderr[-3000:]
 
 
+@pytest.mark.slow
 def test_decoding_benchmark_measures_correct_responses(tmp_path):
     out = tmp_path / "decoding.json"
     _run("decoding.py", "--repeats=1", "--step_repeats=2", f"--output={out}")
@@ -45,6 +46,7 @@ def test_decoding_benchmark_measures_correct_responses(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_training_step_benchmark_pairs_both_steps(tmp_path):
     out = tmp_path / "training_step.json"
     _run("training_step.py", "--repeats=2", f"--output={out}")
@@ -53,6 +55,7 @@ def test_training_step_benchmark_pairs_both_steps(tmp_path):
     assert result["sequence_length"] > 0 and result["autotraces_step_s"] > 0
 
 
+@pytest.mark.slow
 def test_replan_latency_benchmark_splits_each_replan(tmp_path):
     out = tmp_path / "replan_latency.json"
     _run("replan_latency.py", "--steps=3", "--warmup=1", "--video_frames=3", f"--output={out}")
@@ -71,6 +74,7 @@ def test_replan_latency_benchmark_splits_each_replan(tmp_path):
     assert result["peak_rss_mib"] > 0
 
 
+@pytest.mark.slow
 def test_gpu_check_runs_its_phases_on_a_cpu(tmp_path):
     """The CUDA check's code on the tiny shape: training, the 4-bit phase's reason, decoding."""
     out = tmp_path / "gpu_check.json"
@@ -89,6 +93,7 @@ def test_gpu_check_runs_its_phases_on_a_cpu(tmp_path):
     assert (tmp_path / "work" / "backbone_tiny_quick" / "config.json").is_file()
 
 
+@pytest.mark.slow
 def test_trajectory_throughput_times_each_checkpoints_own_answers(sample_dataset_root, tmp_path):
     checkpoints = {}
     for mode in ("point", "text"):

@@ -42,6 +42,7 @@ def test_llava_onevision_asks_in_chatml(onevision):
     assert "USER:" not in question and "ASSISTANT:" not in question
 
 
+@pytest.mark.slow
 def test_a_chatml_backbone_trains_and_generates(onevision, sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, backbone=onevision)
     loss, _ = policy.forward(pre(raw_batch(dataset, [5, 6])))

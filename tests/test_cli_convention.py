@@ -22,6 +22,7 @@ def test_every_command_parses_its_options_with_draccus(name, capsys):
     assert "--config_path" in capsys.readouterr().out  # draccus' own option: configs load from files too
 
 
+@pytest.mark.slow
 def test_bad_input_is_one_line_with_exit_status_2_and_nothing_else(tmp_path):
     result = run_cli("autotraces-eval", "--baseline=constant_velocity", f"--output_dir={tmp_path}")
     assert result.returncode == 2
@@ -31,6 +32,7 @@ def test_bad_input_is_one_line_with_exit_status_2_and_nothing_else(tmp_path):
         assert noise not in result.stderr
 
 
+@pytest.mark.slow
 def test_video_encoding_banners_stay_off_the_console(tmp_path):
     raw, out = tmp_path / "raw", tmp_path / "out"
     world = run_cli("autotraces-world", f"--output_dir={raw}", "--episodes=1", "--max_duration_s=6")

@@ -28,6 +28,7 @@ def _cfg(tmp_path, name: str, baseline: str, **overrides) -> EvalConfig:
     return EvalConfig(**{**settings, **overrides})
 
 
+@pytest.mark.slow
 def test_metrics_with_intervals_over_seeded_episodes(tmp_path):
     result = evaluate_closed_loop(_cfg(tmp_path, "straight", "straight_to_goal"))
     assert result["seeds"] == [1000, 1001, 1002]
@@ -46,6 +47,7 @@ def test_metrics_with_intervals_over_seeded_episodes(tmp_path):
     assert "| success |" in (tmp_path / "straight" / "metrics.md").read_text()
 
 
+@pytest.mark.slow
 def test_the_same_seeds_give_the_same_episodes_and_a_rerun_resumes(tmp_path):
     first = evaluate_closed_loop(_cfg(tmp_path, "a", "constant_velocity", episodes=2))
     again = evaluate_closed_loop(_cfg(tmp_path, "b", "constant_velocity", episodes=2))
@@ -57,6 +59,7 @@ def test_the_same_seeds_give_the_same_episodes_and_a_rerun_resumes(tmp_path):
         evaluate_closed_loop(_cfg(tmp_path, "a", "constant_velocity", episodes=3, episode_time_s=7))
 
 
+@pytest.mark.slow
 def test_paired_comparison_on_the_same_seeds(tmp_path):
     evaluate_closed_loop(_cfg(tmp_path, "still", "constant_velocity"))
     result = evaluate_closed_loop(
@@ -72,6 +75,7 @@ def test_paired_comparison_on_the_same_seeds(tmp_path):
     )
 
 
+@pytest.mark.slow
 def test_the_expert_reaches_the_goal():
     from lerobot_autotraces.envs import SocialNavEnv
 
@@ -134,6 +138,7 @@ def _cli(out: str, *extra: str) -> list[str]:
 
 
 @pytest.mark.parametrize("tear", ["mid-json", "no-newline"])
+@pytest.mark.slow
 def test_a_torn_last_episode_is_dropped_with_a_warning_and_redone(finished, tmp_path, caplog, tear):
     cut = (lambda line: line[:40]) if tear == "mid-json" else (lambda line: line.rstrip("\n"))
     out, lines = _edited(finished, tmp_path, lambda lines: [lines[0], cut(lines[1])])
@@ -211,6 +216,7 @@ def test_fewer_than_one_episode_is_refused_with_exit_status_2(tmp_path, capsys, 
 # Several scene families: each its own block of seeds and folder, the trained ones and the held-out one.
 
 
+@pytest.mark.slow
 def test_several_tasks_each_run_their_own_block_into_their_folder_with_a_summary(tmp_path, capsys):
     from lerobot_autotraces.eval.closed_loop import evaluate_closed_loop_tasks
 
@@ -278,6 +284,7 @@ def test_a_suite_runs_every_trained_family_and_the_held_out_one_by_default():
         check_closed_loop_spec(spec, ["autotraces-point"], families)
 
 
+@pytest.mark.slow
 def test_the_suite_s_closed_loop_reports_each_family_apart_with_its_pairings(tmp_path):
     from lerobot_autotraces.eval.benchmark import BenchmarkConfig
     from lerobot_autotraces.eval.closed_loop_suite import run_closed_loop

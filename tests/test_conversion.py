@@ -274,6 +274,7 @@ def test_val_is_drawn_by_group_beside_test_and_never_empties_train(tmp_path):
     assert listed.count("val") == 2 * 3 and listed[:10] == listed[10:]  # 3 of the 9 train groups
 
 
+@pytest.mark.slow
 def test_convert_writes_val_and_says_which_splits_are_empty(tmp_path, caplog):
     recordings = [Synthetic(f"r{i}", "line" if i % 2 else "circle", duration_s=12.0) for i in range(4)]
     report = convert(config(tmp_path, test_fraction=0.25, val_fraction=0.25), recordings)
@@ -330,6 +331,7 @@ def test_a_recording_without_finite_positions_is_skipped_by_name(tmp_path):
             )
 
 
+@pytest.mark.slow
 def test_convert_writes_the_contract_and_reports_what_it_left_out(tmp_path):
     recordings = [
         Synthetic("circle_a"),
@@ -389,6 +391,7 @@ def test_fail_mode_stops_with_one_line_and_leaves_nothing(tmp_path):
         convert(config(tmp_path, on_error="fail"), [bad])
 
 
+@pytest.mark.slow
 def test_output_is_atomic_and_reruns_clean_up(tmp_path, monkeypatch):
     out = tmp_path / "out"
     stale = tmp_path / "out.partial-999999999"  # a killed run's folder: its process is gone
@@ -418,6 +421,7 @@ def _spot_bag(path: Path, robot: str, seconds: float = 16.0) -> Path:
     return write_scand_bag(path, robot, image_times, images, pose_times, circle(pose_times))
 
 
+@pytest.mark.slow
 def test_scand_bags_convert_in_parallel_and_bad_bags_are_named(tmp_path):
     raw = tmp_path / "raw"
     raw.mkdir()
@@ -448,6 +452,7 @@ def test_scand_bags_convert_in_parallel_and_bad_bags_are_named(tmp_path):
         assert frames == report["splits"][split]["frames"]
 
 
+@pytest.mark.slow
 def test_recon_and_gostanford_files_convert(tmp_path):
     t = np.arange(0.0, 12.0, 0.25)  # 4 Hz, the default native rate
     images = [np.full((48, 64, 3), 100, np.uint8)] * len(t)
@@ -494,6 +499,7 @@ def test_cli_fails_with_a_one_line_message(tmp_path, capsys):
     assert message.startswith("autotraces-convert: ") and "bad" in message
 
 
+@pytest.mark.slow
 def test_lerobot_train_act_on_a_converted_video_dataset(tmp_path):
     recordings = [Synthetic("a"), Synthetic("b", path_name="line")]
     convert(config(tmp_path, use_videos=True, test_fraction=0.5), recordings)

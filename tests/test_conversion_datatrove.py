@@ -69,6 +69,7 @@ def assert_same_conversion(a: Path, b: Path) -> None:
             np.testing.assert_array_equal(values, frames_b[key], err_msg=f"{split} {key}")
 
 
+@pytest.mark.slow
 def test_datatrove_writes_what_the_local_executor_writes(world_bags, tmp_path):
     local = convert(_config(world_bags, tmp_path / "local"))
     assert all(local["splits"][split]["written"] for split in ("train", "val", "test"))
@@ -83,6 +84,7 @@ def test_datatrove_writes_what_the_local_executor_writes(world_bags, tmp_path):
     assert again["splits"] == report["splits"]
 
 
+@pytest.mark.slow
 def test_a_crashed_run_resumes_and_converts_only_what_is_missing(world_bags, tmp_path, monkeypatch):
     real = datatrove_pipeline.convert_recording
     converted: list[str] = []
@@ -130,6 +132,7 @@ def _raise(*args):
     raise RuntimeError("stop")
 
 
+@pytest.mark.slow
 def test_slurm_submits_conversion_then_aggregation_and_its_jobs_write_the_output(world_bags, tmp_path):
     """A stand-in `sbatch` records the scripts; running each job's command as Slurm would gives OUT."""
     bin_dir = tmp_path / "bin"

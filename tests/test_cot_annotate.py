@@ -67,6 +67,7 @@ def cot_rows(root: Path, style: str = "cot") -> dict[int, list[str]]:
     return rows
 
 
+@pytest.mark.slow
 def test_every_sample_ends_done_or_failed_with_its_reason(dataset, monkeypatch, caplog):
     monkeypatch.setenv(KEY_ENV, KEY)
     # The k-th distinct prompt meets faults[k], one per request; the last two never recover.
@@ -118,6 +119,7 @@ def test_every_sample_ends_done_or_failed_with_its_reason(dataset, monkeypatch, 
     assert KEY not in caplog.text
 
 
+@pytest.mark.slow
 def test_requests_spread_over_servers_and_a_failing_one_is_retried_elsewhere(dataset, monkeypatch, caplog):
     monkeypatch.setenv(KEY_ENV, KEY)
     always_500 = [["500"] * 50] * 100
@@ -135,6 +137,7 @@ def test_requests_spread_over_servers_and_a_failing_one_is_retried_elsewhere(dat
     assert KEY not in caplog.text
 
 
+@pytest.mark.slow
 def test_malformed_replies_are_retried_and_the_run_still_reports(dataset, monkeypatch):
     monkeypatch.setenv(KEY_ENV, KEY)
     # Each kind of malformed 200 once (then a valid reply), and two frames that never get one.
@@ -156,6 +159,7 @@ def test_malformed_replies_are_retried_and_the_run_still_reports(dataset, monkey
     assert set(cot_rows(dataset)) == set(range(24)) - {f["index"] for f in report["failed"]}
 
 
+@pytest.mark.slow
 def test_no_file_or_log_record_holds_the_key_whatever_the_server_echoes(
     dataset, tmp_path, monkeypatch, caplog
 ):
@@ -196,6 +200,7 @@ def _records(cache: Path) -> list[dict]:
     return records
 
 
+@pytest.mark.slow
 def test_a_killed_run_reruns_with_no_lost_or_duplicated_rationale(dataset, tmp_path, monkeypatch, caplog):
     env = dict(os.environ, HF_HUB_OFFLINE="1", **{KEY_ENV: KEY})
     cache = dataset / "meta" / "cot_annotations" / "cache.jsonl"

@@ -194,6 +194,7 @@ def tiny_vlm_dir(tmp_path_factory) -> str:
     return str(path)
 
 
+@pytest.mark.slow
 def test_transformers_backend_generates_and_an_invalid_answer_fails_after_one_reprompt(tiny_vlm_dir):
     backend = TransformersBackend(
         TransformersConfig(model=tiny_vlm_dir, device="cpu", dtype="float32", max_new_tokens=8)

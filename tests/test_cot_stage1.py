@@ -6,6 +6,7 @@ import re
 import shutil
 from pathlib import Path
 
+import pytest
 import torch
 from lerobot.datasets import LeRobotDataset
 from lerobot.policies.factory import make_pre_post_processors
@@ -26,6 +27,7 @@ def _train(*args: str, env: dict[str, str] | None = None) -> str:
     return result.stdout + result.stderr
 
 
+@pytest.mark.slow
 def test_stage1_trains_on_annotated_rationales_and_stage2_starts_from_it(sample_dataset_root, tmp_path):
     root = Path(shutil.copytree(sample_dataset_root, tmp_path / "dataset"))
     report = run(AnnotateConfig(dataset=AnnotateDatasetConfig(root=root, repo_id="x"), progress=False))
@@ -80,6 +82,7 @@ def test_stage1_trains_on_annotated_rationales_and_stage2_starts_from_it(sample_
     assert len(texts) == 1 and isinstance(texts[0], str)
 
 
+@pytest.mark.slow
 def test_stage1_reads_the_rationales_of_a_dataset_in_the_hub_cache(sample_dataset_root, tmp_path):
     """`--dataset.repo_id` (and the revision) with no root, offline: LeRobot finds the dataset in its Hub
     snapshot cache ($HF_LEROBOT_HOME/hub, laid out as huggingface_hub stores it), and stage 1 finds its

@@ -2,9 +2,12 @@
 
 import json
 
+import pytest
+
 from lerobot_autotraces.demo import DemoConfig, run
 
 
+@pytest.mark.slow
 def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     report = run(DemoConfig(output_dir=tmp_path, quick=True, workers=1, max_samples=6))
     text = report.read_text()

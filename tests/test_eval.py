@@ -50,6 +50,7 @@ def test_baselines():
     assert np.allclose(line, [[0, 1], [0, 2], [0, 2.5], [0, 2.5]])
 
 
+@pytest.mark.slow
 def test_baseline_evaluation_writes_the_documented_outputs(sample_dataset_root, tmp_path):
     metrics = evaluate(
         EvalConfig(
@@ -101,6 +102,7 @@ def trained(sample_dataset_root, tmp_path_factory):
 
 
 @pytest.mark.parametrize("kind", ["point", "text", "fixed", "act"])
+@pytest.mark.slow
 def test_evaluator_runs_each_checkpoint_kind(trained, sample_dataset_root, tmp_path, kind):
     metrics = evaluate(
         EvalConfig(
@@ -135,6 +137,7 @@ def test_evaluator_runs_each_checkpoint_kind(trained, sample_dataset_root, tmp_p
     assert f"| {metrics['policy']} | 5 | 6 |" in report and "camera: moved (m)" in report
 
 
+@pytest.mark.slow
 def test_policy_output_outside_the_contract_is_refused(trained, tmp_path):
     from lerobot_autotraces.eval.predictors import PolicyPredictor
 
@@ -150,6 +153,7 @@ def test_policy_output_outside_the_contract_is_refused(trained, tmp_path):
         PolicyPredictor(bad)
 
 
+@pytest.mark.slow
 def test_policy_overrides_reach_the_loaded_policy_in_open_and_closed_loop(
     trained, sample_dataset_root, tmp_path
 ):
@@ -185,6 +189,7 @@ def test_policy_overrides_reach_the_loaded_policy_in_open_and_closed_loop(
         PolicyPredictor(trained["act"], overrides={"num_inference_steps": 10})
 
 
+@pytest.mark.slow
 def test_an_evaluation_time_inference_horizon_reaches_the_saved_prompt_step(trained, sample_dataset_root):
     """The saved preprocessor keeps the trained `inference_horizon`; an override must reach its prompts."""
     from lerobot.envs.utils import env_to_policy_features

@@ -95,6 +95,7 @@ def test_withholding_replaces_one_input_by_its_neutral_value():
 
 
 @pytest.mark.parametrize("predictor", [ConstantPredictor(), NoisyConstantPredictor()], ids=lambda p: p.name)
+@pytest.mark.slow
 def test_a_method_that_ignores_its_inputs_moves_nowhere_and_does_not_spread(
     predictor, sample_dataset_root, tmp_path
 ):
@@ -117,6 +118,7 @@ def test_a_method_that_ignores_its_inputs_moves_nowhere_and_does_not_spread(
     assert f"| {predictor.name} | 5 | 10 |" in report
 
 
+@pytest.mark.slow
 def test_constant_velocity_moves_when_the_history_is_withheld_and_not_for_the_camera_or_goal(
     sample_dataset_root, tmp_path
 ):
@@ -129,6 +131,7 @@ def test_constant_velocity_moves_when_the_history_is_withheld_and_not_for_the_ca
     assert "spread_ratio" in csv[0] and "history_withheld_displacement" in csv[0] and len(csv) == 4
 
 
+@pytest.mark.slow
 def test_goal_line_moves_when_the_goal_is_withheld(sample_dataset_root, tmp_path):
     metrics = _eval(sample_dataset_root, tmp_path, baseline="goal_line", sensitivity_samples=8)
     assert all(moved > 0 for moved in _moved(metrics, "goal")) and _moved(metrics, "camera") == [0.0] * 3
@@ -136,12 +139,14 @@ def test_goal_line_moves_when_the_goal_is_withheld(sample_dataset_root, tmp_path
     assert len(neutral) == 2 and np.isfinite(neutral).all()
 
 
+@pytest.mark.slow
 def test_a_method_that_reads_the_camera_moves_when_it_is_withheld(sample_dataset_root, tmp_path):
     metrics = _eval(sample_dataset_root, tmp_path, TexturePredictor(), sensitivity_samples=6)
     assert all(moved > 0 for moved in _moved(metrics, "camera"))
     assert _moved(metrics, "history") == [0.0] * 3 and _moved(metrics, "goal") == [0.0] * 3
 
 
+@pytest.mark.slow
 def test_sensitivity_samples_zero_disables_and_negative_is_refused(sample_dataset_root, tmp_path):
     metrics = _eval(sample_dataset_root, tmp_path, sensitivity_samples=0, horizons=[5])
     assert metrics["sensitivity"] is None and metrics["spread"]["5"]["n"] > 0

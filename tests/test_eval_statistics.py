@@ -89,6 +89,7 @@ def test_cluster_interval_brackets_the_mean_and_is_wider_than_a_per_sample_one_o
     assert cluster_bootstrap_ci(values, np.zeros(values.size)) is None  # one recording: no spread known
 
 
+@pytest.mark.slow
 def test_evaluation_stores_intervals_and_per_sample_errors(sample_dataset_root, tmp_path):
     metrics = _eval(sample_dataset_root, tmp_path)
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
@@ -136,6 +137,7 @@ def _converted(tmp_path: Path) -> Path:
     return tmp_path / "conv" / "train"
 
 
+@pytest.mark.slow
 def test_recordings_named_by_the_converter_are_the_clusters(tmp_path):
     assert EPISODE_SOURCES == CONVERTER_EPISODE_SOURCES
     root = _converted(tmp_path)
@@ -181,6 +183,7 @@ def test_paired_difference_says_beats_only_when_the_interval_excludes_zero():
     assert not paired_difference(a, b, np.zeros(b.size)).beats
 
 
+@pytest.mark.slow
 def test_compare_to_reports_paired_differences(sample_dataset_root, tmp_path):
     _eval(sample_dataset_root, tmp_path / "cv", max_samples=40)
     metrics = _eval(
@@ -214,6 +217,7 @@ def test_compare_to_reports_paired_differences(sample_dataset_root, tmp_path):
     assert itself["5"]["L2"]["difference"] == 0.0 and not itself["5"]["L2"]["beats"]
 
 
+@pytest.mark.slow
 def test_compare_to_refuses_other_samples_or_an_unfinished_evaluation(sample_dataset_root, tmp_path):
     _eval(sample_dataset_root, tmp_path / "cv", max_samples=30)
     with pytest.raises(EvalError, match="same samples"):
@@ -236,6 +240,7 @@ def test_goal_in_targets_hand_case():
     assert acc.summary()["goal_in_targets"] == 0.5
 
 
+@pytest.mark.slow
 def test_goal_equal_to_the_eighth_target_is_counted_and_warned_about(tmp_path, caplog):
     root = _sample(tmp_path / "goal8", goal_horizon_s=8.0)  # the goal is the pose 8 steps ahead
     with caplog.at_level(logging.WARNING, logger="lerobot_autotraces.eval.evaluate"):
@@ -260,6 +265,7 @@ def test_goal_equal_to_the_eighth_target_is_counted_and_warned_about(tmp_path, c
 @pytest.mark.parametrize(
     ("key", "row", "value"), [("observation.state", 30, float("nan")), ("action", 40, float("inf"))]
 )
+@pytest.mark.slow
 def test_non_finite_inputs_are_refused_naming_frame_episode_and_key(
     sample_dataset_root, tmp_path, key, row, value
 ):
@@ -301,6 +307,7 @@ def l8_checkpoint(sample_dataset_root, tmp_path_factory) -> Path:
     return path
 
 
+@pytest.mark.slow
 def test_a_checkpoint_for_another_history_length_is_refused(l8_checkpoint, tmp_path):
     root = _sample(tmp_path / "l9", history_length=9)
     out = tmp_path / "out"
@@ -332,6 +339,7 @@ def test_navigation_history_length_disagreeing_is_refused(sample_dataset_root, l
     assert not (tmp_path / "out").exists()
 
 
+@pytest.mark.slow
 def test_metrics_json_is_written_last_and_a_killed_run_leaves_none(
     sample_dataset_root, tmp_path, monkeypatch
 ):

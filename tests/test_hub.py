@@ -101,6 +101,7 @@ def pushed(sample_dataset_root, tmp_path_factory):
     return sorted(commits.iterdir(), key=lambda p: int(p.name)), base / "run" / "checkpoints" / "last"
 
 
+@pytest.mark.slow
 def test_lerobot_train_pushes_the_checkpoint_both_processors_and_an_autotraces_card(pushed):
     commits, _ = pushed
     files = {p.relative_to(c).as_posix(): p for c in commits for p in c.rglob("*") if p.is_file()}
@@ -119,6 +120,7 @@ def test_lerobot_train_pushes_the_checkpoint_both_processors_and_an_autotraces_c
     assert json.loads(files["config.json"].read_text())["trust_remote_code"] is False
 
 
+@pytest.mark.slow
 def test_a_pushed_checkpoint_loads_offline_from_the_hub_cache(pushed, sample_dataset_root, tmp_path):
     commits, last = pushed
     cache = tmp_path / "hub"

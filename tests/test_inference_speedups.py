@@ -30,6 +30,7 @@ def _reference(sample_dataset_root):
 @pytest.mark.parametrize(
     ("option", "tolerance"), [({"inference_dtype": "bfloat16"}, 0.03), ({"inference_int8": True}, 0.1)]
 )
+@pytest.mark.slow
 def test_a_lossy_option_stays_close_and_refuses_training_and_saving(
     sample_dataset_root, tmp_path, option, tolerance
 ):
@@ -55,6 +56,7 @@ def test_a_lossy_option_stays_close_and_refuses_training_and_saving(
     assert not (tmp_path / "converted" / "model.safetensors").exists()
 
 
+@pytest.mark.slow
 def test_a_compiled_decode_step_predicts_what_the_eager_one_does(sample_dataset_root):
     weights, _ = _reference(sample_dataset_root)
     eager, pre, _, dataset = build(sample_dataset_root)

@@ -4,9 +4,12 @@ import json
 import subprocess
 import sys
 
+import pytest
+
 from .lerobot_cli import lerobot_train
 
 
+@pytest.mark.slow
 def test_plugin_is_discovered_like_lerobot_eval_does():
     code = (
         "from lerobot.utils.import_utils import register_third_party_plugins;"
@@ -18,6 +21,7 @@ def test_plugin_is_discovered_like_lerobot_eval_does():
     assert out.stdout.strip().endswith("AutoTracesPolicy")
 
 
+@pytest.mark.slow
 def test_lerobot_train_runs_and_continues_from_checkpoint(sample_dataset_root, tmp_path):
     first = lerobot_train(
         "--policy.type=autotraces",
@@ -46,6 +50,7 @@ def test_lerobot_train_runs_and_continues_from_checkpoint(sample_dataset_root, t
     assert (tmp_path / "second" / "checkpoints" / "last" / "pretrained_model" / "model.safetensors").is_file()
 
 
+@pytest.mark.slow
 def test_a_stage_chained_with_another_mode_builds_its_own_prompts(sample_dataset_root, tmp_path):
     data = ["--dataset.repo_id=local/sample", f"--dataset.root={sample_dataset_root}"]
     tiny = ["--policy.backbone=tiny", "--policy.video_frames=2"]

@@ -48,6 +48,7 @@ def test_frame_buffer_repeats_the_first_frame_until_enough_arrive():
         buffer.push(torch.zeros(2, 1, 1, 1))
 
 
+@pytest.mark.slow
 def test_prediction_ignores_the_batch_answer(trained):
     """A dataset sample carrying its `action` chunk gets the question, not its own answer."""
     policy, pre, dataset = trained
@@ -68,6 +69,7 @@ def test_prediction_ignores_the_batch_answer(trained):
     assert first.waypoints.abs().sum() > 0
 
 
+@pytest.mark.slow
 def test_episode_fed_frame_by_frame_matches_the_dataset_sample(trained, sample_dataset_root):
     policy, pre, dataset = trained
     current_only = LeRobotDataset("local/sample", root=sample_dataset_root)
@@ -98,6 +100,7 @@ def test_episode_fed_frame_by_frame_matches_the_dataset_sample(trained, sample_d
         assert torch.allclose(chunk[:, 0], action, atol=1e-6), t
 
 
+@pytest.mark.slow
 def test_a_live_loop_runs_the_vision_tower_once_per_frame(trained, monkeypatch):
     policy, pre, dataset = trained
     embedded = []
@@ -136,6 +139,7 @@ def test_n_action_steps_replans_after_that_many_motions(sample_dataset_root):
     assert len(policy._frames) == 0 and not policy._action_queue
 
 
+@pytest.mark.slow
 def test_a_clip_of_the_wrong_length_is_named(trained):
     policy, pre, dataset = trained
     batch = pre(inference_batch(dataset, [3], [HORIZON]))

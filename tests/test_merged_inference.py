@@ -28,6 +28,7 @@ def _merged(policy) -> list[bool]:
     return [m.merged for m in policy.vlm.modules() if isinstance(m, BaseTunerLayer)]
 
 
+@pytest.mark.slow
 def test_eval_folds_the_adapters_and_predicts_what_the_unmerged_model_does(trained_setup):
     policy, pre, dataset = trained_setup
     batch = pre(inference_batch(dataset, [3, 10, 17], [3, 4, 6]))
@@ -51,6 +52,7 @@ def test_eval_folds_the_adapters_and_predicts_what_the_unmerged_model_does(train
         assert torch.allclose(value, before[key], atol=1e-6), key
 
 
+@pytest.mark.slow
 def test_a_checkpoint_saved_in_eval_mode_holds_the_unmerged_weights(trained_setup, tmp_path, monkeypatch):
     policy, _, _ = trained_setup
     # As for a backbone that cannot be rebuilt from its name: the base weights are saved too.

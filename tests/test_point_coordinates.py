@@ -33,6 +33,7 @@ def test_increments_are_relative_to_the_previous_waypoint_of_the_same_sample():
 
 
 @pytest.mark.parametrize("mode", ["normalized", "increments"])
+@pytest.mark.slow
 def test_each_parameterisation_trains_predicts_and_reloads(sample_dataset_root, tmp_path, mode):
     policy, pre, _, dataset = build(sample_dataset_root, point_coordinates=mode)
     if mode == "normalized":

@@ -1,10 +1,12 @@
 """The paper's coordinates-only PointEncoder (`point_time_encoding=false`) learns to close after T points."""
 
+import pytest
 import torch
 
 from .policy_helpers import build, inference_batch, raw_batch
 
 
+@pytest.mark.slow
 def test_coordinates_only_encoder_learns_every_trained_horizon(sample_dataset_root):
     # Nothing in its inputs counts the answer's points: the LLM must learn to stop after T of them.
     policy, pre, _, dataset = build(

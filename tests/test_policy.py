@@ -67,6 +67,7 @@ def test_optimizer_groups_cover_each_trainable_parameter_once(sample_dataset_roo
     assert all(v == pytest.approx(1e-3) for n, v in rate.items() if "lora_A" in n)
 
 
+@pytest.mark.slow
 def test_forward_returns_loss_components_as_floats(point_setup):
     policy, pre, _, dataset = point_setup
     policy.train()
@@ -125,6 +126,7 @@ def test_padded_actions_never_become_targets(point_setup):
     )
 
 
+@pytest.mark.slow
 def test_generation_equals_teacher_forcing(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root)
     indices = [2, 9, 15, 30]
@@ -193,6 +195,7 @@ def _last_tokens(policy, batch):
     return list(zip(result.tokens, result.points, strict=True))
 
 
+@pytest.mark.slow
 def test_overfitted_policy_executes_requested_horizons(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, train_horizon_range=(3, 3))
     indices = [2, 9, 15, 30]
@@ -294,6 +297,7 @@ RATIONALE = (
 @pytest.mark.parametrize(
     ("stage", "mode"), [(1, "point"), (1, "text"), (2, "point"), (2, "text"), (2, "fixed")]
 )
+@pytest.mark.slow
 def test_every_trainable_parameter_gets_a_gradient(sample_dataset_root, stage, mode):
     """What a stage never uses is frozen, so data-parallel training has no unused parameter to find."""
     policy, pre, _, dataset = build(sample_dataset_root, stage=stage, trajectory_mode=mode)
@@ -313,6 +317,7 @@ def _cot_row(text):
     return {"role": "assistant", "content": text, "style": "cot", "camera": None, "tool_calls": None}
 
 
+@pytest.mark.slow
 def test_stage1_learns_the_rationale_only(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, stage=1)
     raw = raw_batch(dataset, [3, 10])

@@ -65,6 +65,7 @@ def _run(env, scene=None, seed=0, policy=_towards_goal, steps=200):
     return observation, reward, terminated, truncated, info
 
 
+@pytest.mark.slow
 def test_a_seed_fixes_the_episode():
     runs = []
     for seed in (7, 7, 8):
@@ -104,6 +105,7 @@ def test_observations_are_the_contract():
     assert env.render().shape == (240, 640, 3)
 
 
+@pytest.mark.slow
 def test_frames_are_the_converters_frames(tmp_path):
     """Env frame at reset and camera frames along a world episode == the converted dataset's frames (up to the
     raw bag's JPEG), and the env's start matches the recording's first state."""
@@ -170,6 +172,7 @@ def test_the_states_goal_follows_the_route():
     assert 0 < np.linalg.norm(goal) <= 33.0 + 1e-3
 
 
+@pytest.mark.slow
 def test_the_expert_future_labels_a_visited_state_and_leaves_the_episode_alone():
     env, twin = SocialNavEnv("plaza"), SocialNavEnv("plaza")
     env.reset(seed=3), twin.reset(seed=3)
@@ -252,6 +255,7 @@ def test_lerobot_eval_config_and_vector_envs():
         EnvConfig.get_choice_class("autotraces_social_nav")(task="moon")
 
 
+@pytest.mark.slow
 def test_a_vector_env_reports_success_and_holds_finished_episodes():
     """lerobot-eval reads `is_success` from the step's info; a finished sub-env is not reset behind its back
     (its episode log stays readable) until a new rollout's reset."""
@@ -289,6 +293,7 @@ def test_policy_inputs_must_match_the_environment():
     check_policy_features(renamed, env_features, {"observation.images.front": "observation.images.left"})
 
 
+@pytest.mark.slow
 def test_the_speed_benchmark_runs(tmp_path):
     out = tmp_path / "env_speed.json"
     script = Path(__file__).resolve().parents[1] / "benchmarks" / "env_speed.py"
@@ -311,6 +316,7 @@ def _reset_memory(episode_time_s: float) -> tuple[SocialNavEnv, int]:
     return env, allocated
 
 
+@pytest.mark.slow
 def test_episode_buffers_grow_with_the_episode_not_with_its_time_limit():
     """An hour's limit (72 001 world steps) costs a reset what two minutes cost: the log grows by chunks."""
     short, short_bytes = _reset_memory(120.0)

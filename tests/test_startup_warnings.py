@@ -3,7 +3,10 @@
 import subprocess
 import sys
 
+import pytest
 
+
+@pytest.mark.slow
 def test_importing_the_plugin_silences_peft_s_transformers_version_warning():
     code = "import lerobot_policy_autotraces, peft; print('imported', peft.__version__)"
     result = subprocess.run([sys.executable, "-W", "default", "-c", code], capture_output=True, text=True)
@@ -18,6 +21,7 @@ def test_other_warnings_still_show():
     assert "a real problem" in result.stderr
 
 
+@pytest.mark.slow
 def test_a_torchcodec_that_cannot_load_costs_one_line_not_a_traceback():
     code = (
         "import logging, lerobot_autotraces;"

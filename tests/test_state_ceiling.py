@@ -33,6 +33,7 @@ def splits(tmp_path_factory):
     return root
 
 
+@pytest.mark.slow
 def test_the_fit_learns_the_future_from_the_history_and_keeps_its_best_validation_point(splits):
     train = future_pairs(str(splits / "train"), "local/train", 5)[:2]
     val = future_pairs(str(splits / "val"), "local/val", 5)[:2]
@@ -45,6 +46,7 @@ def test_the_fit_learns_the_future_from_the_history_and_keeps_its_best_validatio
     assert np.linalg.norm(predicted - val[1], axis=-1).mean() == pytest.approx(best, rel=1e-5)  # best kept
 
 
+@pytest.mark.slow
 def test_the_ceiling_is_evaluated_like_a_method_and_never_moves_with_the_camera(splits, tmp_path):
     out = tmp_path / "ceiling"
     main(
@@ -67,6 +69,7 @@ def test_the_ceiling_is_evaluated_like_a_method_and_never_moves_with_the_camera(
     assert fit["train_samples"] == 24 * (20 - 5 + 1) and len(fit["curve"]) == 3
 
 
+@pytest.mark.slow
 def test_the_saved_ceiling_is_the_evaluated_one_and_drives_closed_loop(splits, tmp_path, capsys):
     out = tmp_path / "ceiling"
     args = [f"--train.root={splits / 'train'}", f"--validation.root={splits / 'val'}"]
@@ -141,6 +144,7 @@ def _ceiling_suite(splits, tmp_path, **changes) -> dict:
     return suite | changes
 
 
+@pytest.mark.slow
 def test_a_suite_fits_the_ceiling_on_its_train_split_and_reuses_the_evaluation(splits, tmp_path, caplog):
     path = tmp_path / "suite.yaml"
     closed_loop = {

@@ -33,6 +33,7 @@ def _predict(policy, pre, batch) -> torch.Tensor:
     return policy.predict_trajectory(pre(dict(batch))).waypoints[:, :HORIZON]
 
 
+@pytest.mark.slow
 def test_noise_reaches_only_the_fed_answer_points_and_dropout_only_the_history(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, fed_point_noise_m=0.5, history_dropout=1.0)
     inputs = policy._model_inputs(pre(raw_batch(dataset, INDICES)))
@@ -63,6 +64,7 @@ def test_camera_dropout_feeds_every_frame_as_its_mean_colour(sample_dataset_root
     assert policy._with_camera_dropout(batch) is batch
 
 
+@pytest.mark.slow
 def test_the_training_log_reports_teacher_forced_and_free_running_error(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, free_running_log_every=2)
     logs = _train(policy, pre, dataset, steps=3)
@@ -93,6 +95,7 @@ def test_free_running_predictions_follow_a_changed_history(sample_dataset_root):
     assert moved > 0.15
 
 
+@pytest.mark.slow
 def test_frozen_frame_features_are_computed_once_and_equal_recomputing(sample_dataset_root):
     cached, pre, _, dataset = build(sample_dataset_root, freeze_vision=True)
     fresh, *_ = build(sample_dataset_root, freeze_vision=True, frame_feature_cache_size=0)

@@ -100,6 +100,7 @@ def test_make_policy_refuses_it_as_lerobot_scripts_load_it(hostile, sample_datas
 
 
 @pytest.mark.parametrize("command", ["autotraces-eval", "lerobot-eval"])
+@pytest.mark.slow
 def test_command_line_tools_refuse_it(hostile, sample_dataset_root, tmp_path, command):
     checkpoint, marker = hostile
     args = [f"--policy.path={checkpoint}", f"--output_dir={tmp_path / 'out'}"]
@@ -246,6 +247,7 @@ def test_non_finite_loss_stops_before_the_step_and_no_checkpoint_is_written(samp
     assert not (tmp_path / "broken" / "model.safetensors").exists()
 
 
+@pytest.mark.slow
 def test_lerobot_train_stops_on_a_nan_state(sample_dataset_root, tmp_path):
     root = tmp_path / "nan_data"
     shutil.copytree(sample_dataset_root, root)

@@ -124,6 +124,7 @@ def test_simulation_is_deterministic():
     np.testing.assert_array_equal(a.pedestrians, b.pedestrians)
 
 
+@pytest.mark.slow
 def test_robot_reaches_its_goals_without_collisions(episodes):
     limits = SimulationSettings().limits
     reached = [episode.reached_goal for episode in episodes]
@@ -222,6 +223,7 @@ def test_people_are_drawn_in_front_of_what_they_hide():
 # ---------------------------------------------------------------- files
 
 
+@pytest.mark.slow
 def test_bags_read_back_with_their_rates_and_poses(corpora):
     names = sorted(p.name for p in (corpora / "scand").glob("*.bag"))
     assert names == ["A_Jackal_street_00001.bag", "A_Spot_corridor_00000.bag"]
@@ -273,6 +275,7 @@ def test_manifest_records_family_seed_and_outcome(corpora):
 
 
 @pytest.mark.parametrize(("fmt", "episodes"), [("scand", 2), ("recon", 1), ("gnm", 1)])
+@pytest.mark.slow
 def test_same_seed_same_bytes(tmp_path, fmt, episodes):
     for run in ("a", "b"):
         cfg = WorldConfig(tmp_path / run, fmt, episodes, seed=9, max_duration_s=2.0, twins=fmt == "gnm")
@@ -302,6 +305,7 @@ def test_cli(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("fmt", ["scand", "recon", "gnm"])
+@pytest.mark.slow
 def test_world_converts_end_to_end(corpora, tmp_path, fmt):
     report = convert(
         ConvertConfig(

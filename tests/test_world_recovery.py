@@ -26,6 +26,7 @@ def _heading_error(episode) -> np.ndarray:
     return np.abs(np.angle(np.exp(1j * (to_goal - episode.robot[:, 2]))))
 
 
+@pytest.mark.slow
 def test_pushed_recordings_leave_the_expert_s_states_and_come_back():
     scene = episode_scene(["corridor", "street"], 3, 0)
     plain = simulate(scene, SimulationSettings(max_duration_s=40.0))
@@ -43,6 +44,7 @@ def test_pushed_recordings_leave_the_expert_s_states_and_come_back():
     assert pushed.summary()["obstacle_contact_steps"] == 0
 
 
+@pytest.mark.slow
 def test_recovery_worlds_keep_the_contract(tmp_path):
     raw = tmp_path / "raw"
     generate(

@@ -50,6 +50,7 @@ def test_free_space_is_the_distance_to_the_first_obstacle_or_person_along_each_r
     assert turned[0][0] == MAX_RANGE_M  # facing away, the crate is out of sight
 
 
+@pytest.mark.slow
 def test_the_corpus_is_deterministic_and_only_from_training_families():
     frames, targets = render_corpus(SMALL, crop_width=120)
     again, targets_again = render_corpus(SMALL, crop_width=120)
@@ -61,6 +62,7 @@ def test_the_corpus_is_deterministic_and_only_from_training_families():
     assert (targets[..., 0] < math.log(MAX_RANGE_M)).any()  # some rays hit something
 
 
+@pytest.mark.slow
 def test_pretraining_is_cached_and_reproducible(tmp_path, monkeypatch):
     """First load pretrains into the cache; a later one loads it, the same weights, without training."""
     first = load_backbone("tiny")
