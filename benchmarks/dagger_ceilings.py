@@ -45,6 +45,8 @@ from lerobot_autotraces.jsonl_log import write_atomic
 from lerobot_autotraces.world.scenes import corpus_scene_seed
 
 KINDS = ("state", "privileged")
+# The reference every round is paired with (it needs no training and sees no obstacle).
+REFERENCE = "straight_to_goal"
 
 
 def recorded_pairs(data: Path, kind: str, split: str, horizon: int) -> tuple[np.ndarray, np.ndarray]:
@@ -112,6 +114,8 @@ def main(args: DaggerCeilingsConfig) -> None:
     recorded = {corpus_scene_seed(args.world_seed, k) for k in range(args.recordings)}
     validation = {args.drive.seed + k for k in range(args.drive.episodes * len(families))}
     rows: list[dict] = []
+    drive(out / "closed" / REFERENCE, args.drive, baseline=REFERENCE)
+    reference = episode_success(out / "closed" / REFERENCE, families)
     for kind in args.kinds.split(","):
         train, val = (recorded_pairs(data, kind, split, args.horizon) for split in ("train", "val"))
         history = (train[0].shape[1] - (PERCEPTION_WIDTH if kind == "privileged" else 0) - 2) // 2
@@ -153,24 +157,26 @@ def main(args: DaggerCeilingsConfig) -> None:
                 "val_L2": best["val_L2"],
                 "success": float(success.mean()),
             }
-            if round_:
-                base = episode_success(out / "closed" / kind / "round_0", families)
-                d = paired_difference(success, base, np.arange(len(base)), lower_is_better=False)
-                row["minus_round_0"] = {"mean": d.mean, "ci": d.ci}
+            base = episode_success(out / "closed" / kind / "round_0", families)
+            for name, other in (("minus_round_0", base), (f"minus_{REFERENCE}", reference)):
+                d = paired_difference(success, other, np.arange(len(other)), lower_is_better=False)
+                row[name] = {"mean": d.mean, "ci": d.ci}
             rows.append(row)
             print(json.dumps(row), flush=True)
             write_atomic(
                 out / "dagger_ceilings.json", json.dumps({"settings": asdict(args), "rows": rows}, indent=2)
             )
     print(f"\nClosed loop: {args.drive.episodes} validation episodes per family of {families}")
-    print("| ceiling | round | DAgger samples | val L2@T (m) | success | minus round 0 |")
-    print("|---|---|---|---|---|---|")
+    print(f"{REFERENCE}: success {reference.mean():.2f}")
+    print("| ceiling | round | DAgger samples | val L2@T (m) | success | minus round 0 ", end="")
+    print(f"| minus {REFERENCE} |")
+    print("|---|---|---|---|---|---|---|")
     for row in rows:
-        diff = row.get("minus_round_0")
-        cell = f"{diff['mean']:+.3f} [{diff['ci'][0]:+.3f}, {diff['ci'][1]:+.3f}]" if diff else "-"
+        cells = [row[key] for key in ("minus_round_0", f"minus_{REFERENCE}")]
+        paired = " | ".join(f"{d['mean']:+.3f} [{d['ci'][0]:+.3f}, {d['ci'][1]:+.3f}]" for d in cells)
         print(
             f"| {row['ceiling']} | {row['round']} | {row['dagger_samples']} | {row['val_L2']:.3f} "
-            f"| {row['success']:.2f} | {cell} |"
+            f"| {row['success']:.2f} | {paired} |"
         )
 
 
