@@ -57,10 +57,10 @@ def recorded_pairs(data: Path, kind: str, split: str, horizon: int) -> tuple[np.
 
 
 def collect(
-    folder: Path, seeds: list[tuple[str, int]], horizon: int, max_steps: int
+    folder: Path, history: int, seeds: list[tuple[str, int]], horizon: int, max_steps: int
 ) -> tuple[np.ndarray, ...]:
-    """(inputs, expert futures) of every state the ceiling in `folder` drives into on `seeds`."""
-    history = load_ceiling(folder).history_length
+    """(inputs, expert futures) of every state the ceiling in `folder` (reading `history` past waypoints)
+    drives into on `seeds`."""
     driver = CeilingDriver(folder, history)
     inputs, futures = [], []
     for family, seed in tqdm(seeds, desc=f"DAgger states ({driver.name})", unit="episode"):
@@ -108,15 +108,19 @@ class DaggerCeilingsConfig:
     output_dir: str = "outputs/dagger_ceilings"
 
 
-@command("dagger_ceilings")
+@command("dagger_ceilings", bad_input=(ValueError,))
 def main(args: DaggerCeilingsConfig) -> None:
     out, data, families = Path(args.output_dir), Path(args.data), task_list(args.drive.tasks)
+    kinds = args.kinds.split(",")
+    unknown = [kind for kind in kinds if kind not in KINDS]
+    if unknown:
+        raise ValueError(f"--kinds: unknown {unknown}; choose from {', '.join(KINDS)}")
     recorded = {corpus_scene_seed(args.world_seed, k) for k in range(args.recordings)}
     validation = {args.drive.seed + k for k in range(args.drive.episodes * len(families))}
     rows: list[dict] = []
     drive(out / "closed" / REFERENCE, args.drive, baseline=REFERENCE)
     reference = episode_success(out / "closed" / REFERENCE, families)
-    for kind in args.kinds.split(","):
+    for kind in kinds:
         train, val = (recorded_pairs(data, kind, split, args.horizon) for split in ("train", "val"))
         history = (train[0].shape[1] - (PERCEPTION_WIDTH if kind == "privileged" else 0) - 2) // 2
         added = (np.zeros((0, train[0].shape[1]), np.float32), np.zeros((0, args.horizon, 2), np.float32))
@@ -127,11 +131,11 @@ def main(args: DaggerCeilingsConfig) -> None:
                 seeds = [(families[k % len(families)], start + k) for k in range(args.collect_episodes)]
                 clash = {s for _, s in seeds} & (recorded | validation)
                 if clash:
-                    raise SystemExit(f"collection seeds {sorted(clash)} are recording or validation seeds")
+                    raise ValueError(f"collection seeds {sorted(clash)} are recording or validation seeds")
                 cache = out / kind / f"states_{round_}.npz"
                 if not cache.is_file():
                     states, futures = collect(
-                        out / kind / f"round_{round_ - 1}", seeds, args.horizon, args.max_steps
+                        out / kind / f"round_{round_ - 1}", history, seeds, args.horizon, args.max_steps
                     )
                     np.savez(cache, states=states, futures=futures)
                 new = np.load(cache)
