@@ -195,8 +195,7 @@ def test_an_evaluation_time_inference_horizon_reaches_the_saved_prompt_step(trai
     from lerobot.envs.utils import env_to_policy_features
 
     from lerobot_autotraces.envs import AutoTracesSocialNavEnv, SocialNavEnv
-    from lerobot_autotraces.eval.closed_loop import _stack
-    from lerobot_autotraces.eval.closed_loop_drivers import PolicyDriver
+    from lerobot_autotraces.eval.closed_loop_drivers import PolicyDriver, stack_observations
     from lerobot_autotraces.eval.predictors import PolicyPredictor
 
     overrides = {"inference_horizon": 3}
@@ -209,6 +208,6 @@ def test_an_evaluation_time_inference_horizon_reaches_the_saved_prompt_step(trai
     env = SocialNavEnv(**env_cfg.gym_kwargs)
     observation, _ = env.reset(seed=0)
     driver.reset()
-    motion = driver.act(_stack([observation]), [env])  # the policy refuses prompts its config did not ask for
+    motion = driver.act(stack_observations([observation]), [env])  # the policy refuses prompts its config did not ask for
     assert motion.shape == (1, 3)
     assert driver.policy.last_prediction.horizons.tolist() == [3]

@@ -31,7 +31,7 @@ from lerobot_autotraces.setting_ranges import Range, check_ranges
 from lerobot_autotraces.world.pedestrians import Crowd
 from lerobot_autotraces.world.planner import rollout
 from lerobot_autotraces.world.scenes import FAMILIES, Scene, make_scene
-from lerobot_autotraces.world.simulate import SimulationSettings
+from lerobot_autotraces.world.simulate import SimulationSettings, SimulationStart
 
 from .expert import ExpertPlanner
 from .motion import accelerate, arc_command
@@ -276,6 +276,19 @@ class SocialNavEnv(gym.Env):
             if (terminated or truncated) and len(points) < horizon:
                 return None
         return np.stack(points).astype(np.float32)
+
+    def simulation_start(self) -> SimulationStart:
+        """This moment as the world's simulation can go on from it (`simulate(scene, start=...)`): where
+        the expert takes over from whoever drove so far, for a recording of its recovery."""
+        if self._scene is None:
+            raise RuntimeError("call reset() before simulation_start()")
+        return SimulationStart(
+            pose=tuple(float(v) for v in self._pose),
+            speed=float(self._speed),
+            turn=float(self._turn),
+            goals_reached=self._route.reached,
+            crowd=self._crowd.state(),
+        )
 
     def world_truth(self) -> WorldTruth:
         """What the simulator knows now, for drivers that read privileged perception (never a policy's

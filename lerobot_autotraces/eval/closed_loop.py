@@ -20,7 +20,6 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from lerobot.envs.utils import env_to_policy_features
 from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
@@ -28,8 +27,7 @@ from ..envs.configuration_social_nav import MAX_ENVS
 from ..jsonl_log import JsonlLogError, missing_fields, read_log, write_atomic
 from ..setting_ranges import Range, check_ranges
 from ..world.scenes import FAMILIES
-from .ceiling_fit import is_ceiling
-from .closed_loop_drivers import REFERENCES, CeilingDriver, Driver, PolicyDriver, ReferenceDriver
+from .closed_loop_drivers import REFERENCES, Driver, ReferenceDriver, make_driver, stack_observations
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
 from .owned_paths import remove_owned
 from .rollout_plots import RolloutPicture, outcome, plot_rollouts
@@ -125,19 +123,9 @@ def _make_driver(cfg, env_cfg: AutoTracesSocialNavEnv) -> Driver:
         if cfg.baseline not in REFERENCES:
             raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
         return ReferenceDriver(cfg.baseline, env_cfg.history_length)
-    if is_ceiling(cfg.policy.path):
-        return CeilingDriver(cfg.policy.path, env_cfg.history_length)
-    features = env_to_policy_features(env_cfg)
-    return PolicyDriver(
-        cfg.policy.path, cfg.device, cfg.trust_remote_code, features, cfg.n_action_steps, cfg.policy_overrides
+    return make_driver(
+        cfg.policy.path, env_cfg, cfg.device, cfg.trust_remote_code, cfg.n_action_steps, cfg.policy_overrides
     )
-
-
-def _stack(observations: list[dict]) -> dict:
-    return {
-        "pixels": {"front": np.stack([o["pixels"]["front"] for o in observations])},
-        "agent_pos": np.stack([o["agent_pos"] for o in observations]),
-    }
 
 
 def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> list[tuple[dict, object, float]]:
@@ -148,7 +136,7 @@ def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> lis
     policy_s, steps = 0.0, 0
     while any(f is None for f in finished):
         start = time.perf_counter()
-        actions = driver.act(_stack(observations), envs)
+        actions = driver.act(stack_observations(observations), envs)
         policy_s += time.perf_counter() - start
         steps += 1
         for i, env in enumerate(envs):

@@ -10,12 +10,12 @@ from typing import Protocol
 
 import numpy as np
 import torch
-from lerobot.envs.utils import preprocess_observation
+from lerobot.envs.utils import env_to_policy_features, preprocess_observation
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
-from ..envs import SocialNavEnv, check_policy_features
+from ..envs import AutoTracesSocialNavEnv, SocialNavEnv, check_policy_features
 from ..geometry import split_state
-from .ceiling_fit import load_ceiling
+from .ceiling_fit import is_ceiling, load_ceiling
 from .metrics import EvalError
 from .predictors import load_policy_config, method_name, preprocessor_overrides
 from .privileged_perception import env_perception
@@ -128,3 +128,29 @@ class PolicyDriver:
         with torch.inference_mode():
             action = self.post(self.policy.select_action(self.pre(batch)))
         return action.float().cpu().numpy()
+
+
+def make_driver(
+    method: str,
+    env_cfg: AutoTracesSocialNavEnv,
+    device: str = "cpu",
+    trust_remote_code: bool = False,
+    n_action_steps: int | None = None,
+    overrides: dict | None = None,
+) -> Driver:
+    """The driver `method` names: a reference (`REFERENCES`), a ceiling folder, or a LeRobot checkpoint
+    (a folder or a Hub id), checked against the environment `env_cfg` describes."""
+    if method in REFERENCES:
+        return ReferenceDriver(method, env_cfg.history_length)
+    if is_ceiling(method):
+        return CeilingDriver(method, env_cfg.history_length)
+    features = env_to_policy_features(env_cfg)
+    return PolicyDriver(method, device, trust_remote_code, features, n_action_steps, overrides)
+
+
+def stack_observations(observations: list[dict]) -> dict:
+    """One batch of the environments' observations, as a vector environment gives them."""
+    return {
+        "pixels": {"front": np.stack([o["pixels"]["front"] for o in observations])},
+        "agent_pos": np.stack([o["agent_pos"] for o in observations]),
+    }

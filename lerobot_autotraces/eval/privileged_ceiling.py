@@ -27,7 +27,7 @@ from ..dataset_contract import IMAGE_SHAPE
 from ..world.export import MANIFEST, bag_start_s
 from ..world.recovery import RecoverySettings
 from ..world.scenes import make_scene
-from ..world.simulate import Episode, SimulationSettings, simulate
+from ..world.simulate import Episode, SimulationSettings, SimulationStart, simulate
 from .ceiling_fit import (
     CeilingFitConfig,
     SavedCeiling,
@@ -70,7 +70,8 @@ def replayed_episode(path: Path) -> tuple[Episode, dict]:
     manifest, entry = _manifest_entry(path)
     recovery = RecoverySettings(**entry["recovery"]) if "recovery" in entry else RecoverySettings()
     settings = SimulationSettings(max_duration_s=manifest.get("max_duration_s", 120.0), recovery=recovery)
-    episode = simulate(make_scene(entry["family"], int(entry["scene_seed"])), settings)
+    start = SimulationStart.from_json(entry["takeover"]["start"]) if "takeover" in entry else None
+    episode = simulate(make_scene(entry["family"], int(entry["scene_seed"])), settings, start)
     replay = episode.summary()
     for key, value in replay.items():  # the outcome: duration, path, contacts, closest approaches
         recorded = entry.get(key)

@@ -170,7 +170,7 @@ class WorldConfig:
         return SimulationSettings(max_duration_s=self.max_duration_s, recovery=self.recovery)
 
 
-def _robot(cfg: WorldConfig, index: int) -> str:
+def recording_robot(cfg: WorldConfig, index: int) -> str:
     """SCAND alternates Spot and Jackal bags; RECON is a Jackal; GNM is seen from a Jackal's height."""
     return ("spot" if index % 2 == 0 else "jackal") if cfg.format == "scand" else "jackal"
 
@@ -205,8 +205,16 @@ def _frames(renderer: Renderer, episode: Episode, steps: np.ndarray, quality: in
 def write_episode(cfg: WorldConfig, index: int) -> list[dict[str, Any]]:
     """Simulate, render and write episode `index`; returns its manifest entries (two with GNM twins)."""
     scene = episode_scene(cfg.family_list, cfg.seed, index)
-    episode = simulate(scene, cfg.simulation())
-    robot = _robot(cfg, index)
+    return write_recording(cfg, index, simulate(scene, cfg.simulation()))
+
+
+def write_recording(
+    cfg: WorldConfig, index: int, episode: Episode, extra: dict[str, Any] | None = None
+) -> list[dict[str, Any]]:
+    """Render and write `episode` as recording `index` of the corpus; returns its manifest entries (two
+    with GNM twins), `extra` added to each."""
+    scene = episode.scene
+    robot = recording_robot(cfg, index)
     camera = format_camera(cfg.format, robot, cfg.size)
     renderer = Renderer(scene, camera)
     steps = episode.steps_at(cfg.fps)
@@ -234,6 +242,7 @@ def write_episode(cfg: WorldConfig, index: int) -> list[dict[str, Any]]:
     }
     if cfg.recovery.active:
         entry["recovery"] = asdict(cfg.recovery)
+    entry.update(extra or {})
     poses = episode.robot[steps]
     jpegs, mirrored = _frames(renderer, episode, steps, cfg.jpeg_quality, cfg.twins)
     if cfg.format == "scand":
@@ -262,7 +271,7 @@ def write_episode(cfg: WorldConfig, index: int) -> list[dict[str, Any]]:
     return entries
 
 
-def _prepare(cfg: WorldConfig) -> None:
+def prepare_output(cfg: WorldConfig) -> None:
     """An empty output folder, marked as this tool's so that --overwrite may later delete it, even when a run
     was cut short before its manifest was written."""
     out = cfg.output_dir
@@ -284,7 +293,7 @@ def _init_worker() -> None:
 
 def generate(cfg: WorldConfig) -> dict[str, Any]:
     """Write the corpus and its manifest; returns the manifest."""
-    _prepare(cfg)
+    prepare_output(cfg)
     start = time.perf_counter()
     entries: list[dict[str, Any]] = []
     with tqdm(total=cfg.episodes, desc=f"world ({cfg.format})", unit="episode") as bar:
@@ -299,7 +308,15 @@ def generate(cfg: WorldConfig) -> dict[str, Any]:
                 for future in as_completed(futures):
                     entries += future.result()
                     bar.update()
-    entries.sort(key=lambda entry: (entry["episode_index"], "twin_of" in entry))
+    return write_manifest(cfg, entries, time.perf_counter() - start)
+
+
+def write_manifest(
+    cfg: WorldConfig, entries: list[dict[str, Any]], seconds: float, extra: dict[str, Any] | None = None
+) -> dict[str, Any]:
+    """OUT/world_manifest.json for the recordings `entries` describe (`extra` added at its top level): the
+    last file written, so a folder without it is an unfinished world. Returns the manifest."""
+    entries = sorted(entries, key=lambda entry: (entry["episode_index"], "twin_of" in entry))
     manifest = {
         "format": cfg.format,
         "seed": cfg.seed,
@@ -308,10 +325,10 @@ def generate(cfg: WorldConfig) -> dict[str, Any]:
         "camera_fps": cfg.fps,
         "image_size": list(cfg.size),
         "max_duration_s": cfg.max_duration_s,
+        **(extra or {}),
         "files": entries,
     }
     (cfg.output_dir / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
-    seconds = time.perf_counter() - start
     frames = sum(entry["frames"] for entry in entries)
     reached = sum(entry["reached_goal"] for entry in entries)
     logger.info(

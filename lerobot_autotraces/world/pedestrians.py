@@ -51,6 +51,10 @@ class SocialForceParams:
     cutoff: float = 4.0
 
 
+# The arrays of a crowd that walking changes (the speeds and radii are the scene's).
+CROWD_STATE = ("positions", "velocities", "headings", "origins", "goals")
+
+
 class Crowd:
     """The pedestrians of one scene, stepped in time with the robot as one more agent to avoid."""
 
@@ -69,6 +73,19 @@ class Crowd:
 
     def __len__(self) -> int:
         return len(self.positions)
+
+    def state(self) -> dict:
+        """What changes as the crowd walks, as plain lists and ints (JSON keeps them exactly): positions,
+        velocities, headings, the ends each person walks between, and the noise generator."""
+        arrays = {name: getattr(self, name).tolist() for name in CROWD_STATE}
+        return {**arrays, "rng": self.rng.bit_generator.state}
+
+    def restore(self, state: dict) -> None:
+        """Put the crowd back where `state()` found it (the same scene's crowd), noise stream included."""
+        for name in CROWD_STATE:
+            value = np.asarray(state[name], dtype=np.float64).reshape(getattr(self, name).shape)
+            setattr(self, name, value)
+        self.rng.bit_generator.state = state["rng"]
 
     def _push(
         self, offsets: np.ndarray, closing: np.ndarray, radii: np.ndarray, strength: float, decay: float

@@ -5,7 +5,7 @@ RECON and GNM), so every logged frame has the exact robot and pedestrian state i
 """
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from typing import Any
 
 import numpy as np
@@ -36,6 +36,35 @@ class SimulationSettings:
     crowd: SocialForceParams = field(default_factory=SocialForceParams)
     # Perturbed starts and pushes the planner corrects (recovery data); none by default.
     recovery: RecoverySettings = field(default_factory=RecoverySettings)
+
+
+@dataclass(frozen=True)
+class SimulationStart:
+    """A moment of another drive to go on from (a takeover): the robot's pose and motion, the goals it has
+    reached, and the crowd's `Crowd.state()`. Its JSON form (`to_json`) gives the same run back exactly."""
+
+    # Robot pose (x, y, yaw).
+    pose: tuple[float, float, float]
+    # The (speed, turn rate) being driven.
+    speed: float
+    turn: float
+    # Goals of the scene already reached, in order.
+    goals_reached: int
+    # The pedestrians' state (`Crowd.state()`).
+    crowd: dict
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @classmethod
+    def from_json(cls, data: dict) -> "SimulationStart":
+        return cls(
+            pose=tuple(float(v) for v in data["pose"]),
+            speed=float(data["speed"]),
+            turn=float(data["turn"]),
+            goals_reached=int(data["goals_reached"]),
+            crowd=data["crowd"],
+        )
 
 
 @dataclass
@@ -97,23 +126,34 @@ class Episode:
         }
 
 
-def simulate(scene: Scene, settings: SimulationSettings | None = None) -> Episode:
-    """Run one episode of `scene`; deterministic given the scene (its seed drives the pedestrians' noise)."""
+def simulate(
+    scene: Scene, settings: SimulationSettings | None = None, start: SimulationStart | None = None
+) -> Episode:
+    """Run one episode of `scene`, from its start or from `start` (the planner takes over there);
+    deterministic given the scene and `start` (the scene's seed drives the pedestrians' noise)."""
     settings = settings or SimulationSettings()
     dt, lim = settings.dt_s, settings.limits
     plan_every = max(1, round(settings.planner.period_s / dt))
     planner = LocalPlanner(scene.obstacle_field, lim, settings.planner)
     crowd = Crowd(scene.pedestrians, settings.crowd, seed=scene.seed)
     goals = [np.asarray(goal, dtype=np.float64) for goal in scene.robot_goals]
-    target = 0
-    planner.set_goal(goals[target])
     # Its own stream: recovery options never change the pedestrians' noise.
     rng = np.random.default_rng([scene.seed, 1])
     pose = np.asarray(scene.robot_start, dtype=np.float64)
-    if settings.recovery.start_offset_m or settings.recovery.start_yaw_deg:
-        pose = perturbed_start(scene, settings.recovery, lim.radius, rng)
-    push = TurnPushes(settings.recovery, dt, rng)
     speed = turn = 0.0
+    target = 0
+    if start is not None:
+        if not 0 <= start.goals_reached < len(goals):
+            raise ValueError(
+                f"a start with {start.goals_reached} of {len(goals)} goals reached has no goal left"
+            )
+        pose, speed, turn = np.asarray(start.pose, dtype=np.float64), start.speed, start.turn
+        target = start.goals_reached
+        crowd.restore(start.crowd)
+    elif settings.recovery.start_offset_m or settings.recovery.start_yaw_deg:
+        pose = perturbed_start(scene, settings.recovery, lim.radius, rng)
+    planner.set_goal(goals[target])
+    push = TurnPushes(settings.recovery, dt, rng)
     robot, commands, people, headings = [], [], [], []
     reached = False
     for step in range(int(round(settings.max_duration_s / dt)) + 1):

@@ -1,0 +1,173 @@
+"""`autotraces-takeover`: the expert's way back from the states a driver leads the robot into, written as
+`autotraces-world` recordings.
+
+A policy trained on the expert's recordings leaves the expert's states after its first mistake, and no
+recording shows it the way back (covariate shift). DAgger (Ross et al., AISTATS 2011) lets the policy
+drive and asks the expert what to do where it went. Here a driver (a LeRobot checkpoint, a fitted ceiling
+or a reference) drives a closed-loop episode of each corpus scene; at the takeover the world's planner
+takes the wheel from exactly that state (the robot's motion, the goals reached, every person and the
+noise stream) and drives on to the goal. The recording starts at the takeover, so every stored motion is
+one the expert drove (the dataset contract) and each recording opens where the driver had gone.
+
+    autotraces-takeover --driver=outputs/train/ckpt/pretrained_model --output_dir=raw/takeover \
+        --episodes=48 --families=corridor,plaza,street --seed=20000
+
+The takeover comes at a time drawn from [takeover_min_s, takeover_max_s] (from (seed, episode)), or
+`backoff_s` before the driver's drive ended (a contact or the goal), whichever is first. The manifest
+records per recording the driver, how long it drove and the world state it handed over, so the recording
+can be simulated again (`SimulationStart.from_json`; the privileged ceiling does). Only the SCAND, RECON
+and GNM writers of `autotraces-world` are used: the converter reads these recordings like any other.
+"""
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from ..cli import command
+from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
+from ..setting_ranges import Range, check_fields
+from ..world.export import (
+    WorldConfig,
+    WorldError,
+    prepare_output,
+    recording_robot,
+    write_manifest,
+    write_recording,
+)
+from ..world.scenes import Scene, episode_scene
+from ..world.simulate import Episode, SimulationStart, simulate
+from .closed_loop_drivers import REFERENCES, Driver, make_driver, stack_observations
+from .metrics import EvalError
+
+logger = logging.getLogger(__name__)
+
+# The random stream of the takeover times (the scene and the pedestrians have their own).
+TAKEOVER_STREAM = 7
+TAKEOVER_RANGES: dict[str, Range] = {
+    "takeover_min_s": Range(0.0, 3600.0),
+    "takeover_max_s": Range(0.0, 3600.0),
+    "backoff_s": Range(0.0, 600.0),
+    "history_length": Range(1, 64, whole=True),
+}
+
+
+@dataclass
+class TakeoverConfig(WorldConfig):
+    # Who drives until the expert takes over: straight_to_goal, constant_velocity, a ceiling folder
+    # (autotraces-ceiling) or a LeRobot checkpoint (a folder or a Hub id).
+    driver: str = "straight_to_goal"
+    # The takeover comes at a time drawn uniformly from [takeover_min_s, takeover_max_s] (s) ...
+    takeover_min_s: float = 2.0
+    takeover_max_s: float = 20.0
+    # ... or this long before the driver's drive ended (a contact, the goal), if that is earlier (s).
+    backoff_s: float = 2.0
+    # Past waypoints in the driver's state: its training data's history length.
+    history_length: int = 8
+    # Torch device of a checkpoint driver.
+    device: str = "cpu"
+    # Let a checkpoint driver run code from its Hub repository (off: only code installed here runs).
+    trust_remote_code: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_fields(self, TAKEOVER_RANGES, prefix="--", error=WorldError)
+        if self.takeover_min_s > self.takeover_max_s:
+            raise WorldError(
+                f"--takeover_min_s={self.takeover_min_s:g} is after --takeover_max_s={self.takeover_max_s:g}"
+            )
+        if self.workers != 1:
+            raise WorldError("--workers must be 1: one driver drives every episode in turn")
+
+    def env(self, family: str, index: int) -> AutoTracesSocialNavEnv:
+        """The closed-loop environment the driver drives in: the recording's scene family, robot and
+        format, with the history length the driver reads."""
+        robot = recording_robot(self, index)
+        return AutoTracesSocialNavEnv(
+            task=family, history_length=self.history_length, raw_format=self.format, robot=robot
+        )
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """Where the expert took the wheel: after how long, in which state."""
+
+    # Time the driver drove (s).
+    driven_s: float
+    # Whether the driver's drive ended before the drawn takeover time (contact or goal).
+    drive_ended: bool
+    # The world state handed over.
+    start: SimulationStart
+
+
+def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: int) -> Takeover:
+    """Let `driver` drive recording `index`'s scene until its takeover; the state the expert goes on from."""
+    env_cfg = cfg.env(scene.family, index)
+    env = SocialNavEnv(**env_cfg.gym_kwargs)
+    planned_s = np.random.default_rng([cfg.seed, index, TAKEOVER_STREAM]).uniform(
+        cfg.takeover_min_s, cfg.takeover_max_s
+    )
+    planned = round(planned_s * env.fps)
+    observation, _ = env.reset(options={"scene": scene})
+    driver.reset()
+    starts = [env.simulation_start()]  # one per step, before the step that ends the drive
+    ended = False
+    while len(starts) <= planned:
+        action = driver.act(stack_observations([observation]), [env])[0]
+        observation, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            ended = True
+            break
+        starts.append(env.simulation_start())
+    step = max(0, len(starts) - max(1, round(cfg.backoff_s * env.fps))) if ended else planned
+    return Takeover(driven_s=step / env.fps, drive_ended=ended, start=starts[step])
+
+
+def takeover_episode(cfg: TakeoverConfig, driver: Driver, index: int) -> tuple[Episode, dict[str, Any]]:
+    """Recording `index`: the expert's drive from the driver's takeover state, and its manifest entry."""
+    scene = episode_scene(cfg.family_list, cfg.seed, index)
+    takeover = drive_to_takeover(cfg, driver, scene, index)
+    episode = simulate(scene, cfg.simulation(), takeover.start)
+    entry = {
+        "takeover": {
+            "driver": driver.name,
+            "driven_s": takeover.driven_s,
+            "drive_ended": takeover.drive_ended,
+            "start": takeover.start.to_json(),
+        }
+    }
+    return episode, entry
+
+
+def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:
+    """Write the takeover corpus and its manifest (last, so a cut-short run never looks complete)."""
+    try:  # before the output folder is touched
+        driver = make_driver(cfg.driver, cfg.env(cfg.family_list[0], 0), cfg.device, cfg.trust_remote_code)
+    except EvalError as err:
+        raise WorldError(
+            f"--driver={cfg.driver} is neither a reference ({', '.join(REFERENCES)}), a ceiling folder nor a "
+            f"checkpoint that loads: {err}"
+        ) from err
+    prepare_output(cfg)
+    begin = time.perf_counter()
+    entries: list[dict[str, Any]] = []
+    for index in tqdm(range(cfg.episodes), desc=f"takeovers ({driver.name})", unit="episode"):
+        episode, extra = takeover_episode(cfg, driver, index)
+        entries += write_recording(cfg, index, episode, extra)
+    settings = {name: getattr(cfg, name) for name in ("driver", *TAKEOVER_RANGES)}
+    manifest = write_manifest(cfg, entries, time.perf_counter() - begin, {"takeover": settings})
+    ended = sum(entry["takeover"]["drive_ended"] for entry in entries)
+    logger.info("%d of %d drives ended (contact or goal) before their takeover time", ended, len(entries))
+    return manifest
+
+
+@command("autotraces-takeover", bad_input=(WorldError,))
+def main(cfg: TakeoverConfig) -> None:
+    record_takeovers(cfg)
+
+
+if __name__ == "__main__":
+    main()
