@@ -208,6 +208,7 @@ def test_an_evaluation_time_inference_horizon_reaches_the_saved_prompt_step(trai
     env = SocialNavEnv(**env_cfg.gym_kwargs)
     observation, _ = env.reset(seed=0)
     driver.reset()
-    motion = driver.act(stack_observations([observation]), [env])  # the policy refuses prompts its config did not ask for
+    # The policy refuses prompts its config did not ask for.
+    motion = driver.act(stack_observations([observation]), [env])
     assert motion.shape == (1, 3)
     assert driver.policy.last_prediction.horizons.tolist() == [3]

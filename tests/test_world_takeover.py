@@ -94,7 +94,10 @@ def test_takeover_recordings_start_where_the_driver_went_and_convert(tmp_path, c
     assert steps and min(step.step for step in steps.values()) == 0  # the dataset's frames map to the replay
 
     assert "not empty" in refusal(capsys, main, args)
-    assert "--workers must be 1" in refusal(capsys, main, [f"--output_dir={tmp_path / 'w'}", "--workers=2"])
+    main([f"--output_dir={tmp_path / 'two'}", *args[1:], "--workers=2"])  # each worker its own driver
+    for entry in manifest["files"]:
+        assert (tmp_path / "two" / entry["file"]).read_bytes() == (out / entry["file"]).read_bytes()
+    assert json.loads((tmp_path / "two" / MANIFEST).read_text())["files"] == manifest["files"]
     assert "is after" in refusal(
         capsys, main, [f"--output_dir={tmp_path / 'm'}", "--takeover_min_s=5", "--takeover_max_s=1"]
     )

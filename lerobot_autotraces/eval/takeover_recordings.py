@@ -20,11 +20,15 @@ and GNM writers of `autotraces-world` are used: the converter reads these record
 """
 
 import logging
+import multiprocessing
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
 
+import cv2
 import numpy as np
+import torch
 from tqdm import tqdm
 
 from ..cli import command
@@ -79,8 +83,6 @@ class TakeoverConfig(WorldConfig):
             raise WorldError(
                 f"--takeover_min_s={self.takeover_min_s:g} is after --takeover_max_s={self.takeover_max_s:g}"
             )
-        if self.workers != 1:
-            raise WorldError("--workers must be 1: one driver drives every episode in turn")
 
     def env(self, family: str, index: int) -> AutoTracesSocialNavEnv:
         """The closed-loop environment the driver drives in: the recording's scene family, robot and
@@ -112,6 +114,8 @@ def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: 
     )
     planned = round(planned_s * env.fps)
     observation, _ = env.reset(options={"scene": scene})
+    # A sampling driver (Diffusion) draws the same noise whichever worker drives the episode.
+    torch.manual_seed(int(np.random.default_rng([cfg.seed, index, TAKEOVER_STREAM, 1]).integers(2**31)))
     driver.reset()
     starts = [env.simulation_start()]  # one per step, before the step that ends the drive
     ended = False
@@ -142,21 +146,53 @@ def takeover_episode(cfg: TakeoverConfig, driver: Driver, index: int) -> tuple[E
     return episode, entry
 
 
-def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:
-    """Write the takeover corpus and its manifest (last, so a cut-short run never looks complete)."""
-    try:  # before the output folder is touched
-        driver = make_driver(cfg.driver, cfg.env(cfg.family_list[0], 0), cfg.device, cfg.trust_remote_code)
+def _driver(cfg: TakeoverConfig) -> Driver:
+    try:
+        return make_driver(cfg.driver, cfg.env(cfg.family_list[0], 0), cfg.device, cfg.trust_remote_code)
     except EvalError as err:
         raise WorldError(
             f"--driver={cfg.driver} is neither a reference ({', '.join(REFERENCES)}), a ceiling folder nor a "
             f"checkpoint that loads: {err}"
         ) from err
+
+
+# Each worker process's own driver (a checkpoint's weights are loaded once per process, not per episode).
+_WORKER_DRIVER: list[Driver] = []
+
+
+def _start_worker(cfg: TakeoverConfig) -> None:
+    cv2.setNumThreads(1)  # the workers already use every core
+    torch.set_num_threads(1)
+    _WORKER_DRIVER.append(_driver(cfg))
+
+
+def _write_takeover(cfg: TakeoverConfig, index: int) -> list[dict[str, Any]]:
+    episode, extra = takeover_episode(cfg, _WORKER_DRIVER[0], index)
+    return write_recording(cfg, index, episode, extra)
+
+
+def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:
+    """Write the takeover corpus and its manifest (last, so a cut-short run never looks complete); with
+    several workers each loads its own driver."""
+    driver_name = _driver(cfg).name  # refused before the output folder is touched
     prepare_output(cfg)
     begin = time.perf_counter()
     entries: list[dict[str, Any]] = []
-    for index in tqdm(range(cfg.episodes), desc=f"takeovers ({driver.name})", unit="episode"):
-        episode, extra = takeover_episode(cfg, driver, index)
-        entries += write_recording(cfg, index, episode, extra)
+    with tqdm(total=cfg.episodes, desc=f"takeovers ({driver_name})", unit="episode") as bar:
+        if cfg.workers == 1:
+            _WORKER_DRIVER[:] = [_driver(cfg)]
+            for index in range(cfg.episodes):
+                entries += _write_takeover(cfg, index)
+                bar.update()
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(
+                cfg.workers, context, initializer=_start_worker, initargs=(cfg,)
+            ) as pool:
+                futures = [pool.submit(_write_takeover, cfg, index) for index in range(cfg.episodes)]
+                for future in as_completed(futures):
+                    entries += future.result()
+                    bar.update()
     settings = {name: getattr(cfg, name) for name in ("driver", *TAKEOVER_RANGES)}
     manifest = write_manifest(cfg, entries, time.perf_counter() - begin, {"takeover": settings})
     ended = sum(entry["takeover"]["drive_ended"] for entry in entries)
