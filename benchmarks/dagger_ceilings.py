@@ -11,9 +11,15 @@ collection seeds (20000 on) are disjoint from them and from every recording's.
     python benchmarks/dagger_ceilings.py --data=outputs/recovery_ceilings/data/plain \
         --kinds=privileged,state --output_dir=outputs/dagger_ceilings
 
+With `--labels=takeover` the labels are the product's instead: each round `autotraces-takeover` lets the
+last ceiling drive 48 corpus scenes on collection seeds, the world's planner takes over (2-20 s in, or 2 s
+before a crash) and drives on, and the recordings, converted by `autotraces-convert`, are added to the
+training recordings; what a VLM would train on, judged by the ceiling that reads the same samples.
+
 `--data` is a converted world (its train and val splits, e.g. `recovery_ceilings.py`'s OUT/data/plain).
-Writes OUT/dagger_ceilings.json (rewritten after every round, so a stopped run keeps what it measured and
-resumes from its saved rounds) and prints a Markdown table.
+Writes OUT/dagger_ceilings.json (with takeover labels OUT/dagger_ceilings_takeover.json), rewritten after
+every round, so a stopped run keeps what it measured and resumes from its saved rounds, and prints a
+Markdown table.
 """
 
 import json
@@ -41,10 +47,14 @@ from lerobot_autotraces.eval.evaluate import DatasetRef
 from lerobot_autotraces.eval.metrics import paired_difference
 from lerobot_autotraces.eval.privileged_ceiling import privileged_pairs
 from lerobot_autotraces.eval.privileged_perception import PERCEPTION_WIDTH, env_perception
+from lerobot_autotraces.eval.synthetic_data import convert_world
+from lerobot_autotraces.eval.takeover_recordings import TakeoverConfig, record_takeovers
 from lerobot_autotraces.jsonl_log import write_atomic
+from lerobot_autotraces.world.export import MANIFEST
 from lerobot_autotraces.world.scenes import corpus_scene_seed
 
 KINDS = ("state", "privileged")
+LABELS = ("states", "takeover")
 # The reference every round is paired with (it needs no training and sees no obstacle).
 REFERENCE = "straight_to_goal"
 
@@ -82,6 +92,28 @@ def collect(
     return np.stack(inputs), np.stack(futures)
 
 
+def takeover_samples(folder: Path, driver: Path, kind: str, history: int, families: str, seed: int, args):
+    """(inputs, futures) of the takeover recordings `driver` leads into, written and converted in
+    `folder` (each step skipped when complete)."""
+    raw = folder / "raw"
+    if not (raw / MANIFEST).is_file():
+        record_takeovers(
+            TakeoverConfig(
+                output_dir=raw,
+                episodes=args.collect_episodes,
+                families=families,
+                seed=seed,
+                workers=2,
+                driver=str(driver),
+                history_length=history,
+                overwrite=True,
+            )
+        )
+    splits = {"test_fraction": 0.0, "val_fraction": 0.0}
+    convert_world(raw, folder / "data", f"takeover/{folder.name}", seed, 2, **splits)
+    return recorded_pairs(folder / "data", kind, "train", args.horizon)
+
+
 @dataclass
 class DaggerCeilingsConfig:
     # A converted world with train/ and val/ splits (its raw recordings where it recorded them).
@@ -96,6 +128,9 @@ class DaggerCeilingsConfig:
     max_steps: int = 60
     # Ceilings to run (comma-separated): state, privileged.
     kinds: str = "state,privileged"
+    # Labels: states (expert_future on every visited state) or takeover (autotraces-takeover recordings;
+    # the round's corpus seed is collect_seed + round).
+    labels: str = "states"
     # The recordings' corpus seed (the collection seeds are checked against its scenes' seeds) ...
     world_seed: int = 0
     # ... and its number of recordings.
@@ -115,18 +150,33 @@ def main(args: DaggerCeilingsConfig) -> None:
     unknown = [kind for kind in kinds if kind not in KINDS]
     if unknown:
         raise ValueError(f"--kinds: unknown {unknown}; choose from {', '.join(KINDS)}")
+    if args.labels not in LABELS:
+        raise ValueError(f"--labels={args.labels}: choose from {', '.join(LABELS)}")
     recorded = {corpus_scene_seed(args.world_seed, k) for k in range(args.recordings)}
     validation = {args.drive.seed + k for k in range(args.drive.episodes * len(families))}
     rows: list[dict] = []
     drive(out / "closed" / REFERENCE, args.drive, baseline=REFERENCE)
     reference = episode_success(out / "closed" / REFERENCE, families)
+    takeover = args.labels == "takeover"
     for kind in kinds:
         train, val = (recorded_pairs(data, kind, split, args.horizon) for split in ("train", "val"))
         history = (train[0].shape[1] - (PERCEPTION_WIDTH if kind == "privileged" else 0) - 2) // 2
         added = (np.zeros((0, train[0].shape[1]), np.float32), np.zeros((0, args.horizon, 2), np.float32))
+        method = f"{kind}_takeover" if takeover else kind
         for round_ in range(args.rounds + 1):
-            folder = out / kind / f"round_{round_}"
-            if round_:  # the last round's ceiling drives, the expert labels what it visits
+            # Round 0 (the recordings only) is the same fit whichever labels follow.
+            folder = out / (method if round_ else kind) / f"round_{round_}"
+            last = out / (method if round_ > 1 else kind) / f"round_{round_ - 1}"
+            if round_ and takeover:  # the last round's ceiling drives, the expert takes over and records
+                seed = args.collect_seed + round_
+                scenes = {corpus_scene_seed(seed, k) for k in range(args.collect_episodes)}
+                if scenes & (recorded | validation):
+                    raise ValueError(f"takeover corpus seed {seed} draws recording or validation scenes")
+                new = takeover_samples(
+                    out / method / f"takeover_{round_}", last, kind, history, args.drive.tasks, seed, args
+                )
+                added = (np.concatenate([added[0], new[0]]), np.concatenate([added[1], new[1]]))
+            elif round_:  # the last round's ceiling drives, the expert labels what it visits
                 start = args.collect_seed + (round_ - 1) * args.collect_episodes
                 seeds = [(families[k % len(families)], start + k) for k in range(args.collect_episodes)]
                 clash = {s for _, s in seeds} & (recorded | validation)
@@ -134,9 +184,7 @@ def main(args: DaggerCeilingsConfig) -> None:
                     raise ValueError(f"collection seeds {sorted(clash)} are recording or validation seeds")
                 cache = out / kind / f"states_{round_}.npz"
                 if not cache.is_file():
-                    states, futures = collect(
-                        out / kind / f"round_{round_ - 1}", history, seeds, args.horizon, args.max_steps
-                    )
+                    states, futures = collect(last, history, seeds, args.horizon, args.max_steps)
                     np.savez(cache, states=states, futures=futures)
                 new = np.load(cache)
                 added = (
@@ -147,15 +195,15 @@ def main(args: DaggerCeilingsConfig) -> None:
                 pairs = (np.concatenate([train[0], added[0]]), np.concatenate([train[1], added[1]]))
                 model, curve = fit_state_mlp(pairs, val, CeilingFitConfig())
                 fit = {"train_samples": len(pairs[0]), "dagger_samples": len(added[0]), "curve": curve}
-                save_ceiling(
-                    folder, SavedCeiling(model, history, kind == "privileged", f"{kind}_dagger_{round_}", fit)
-                )
+                name = f"{method}_dagger_{round_}" if round_ else f"{kind}_dagger_0"
+                save_ceiling(folder, SavedCeiling(model, history, kind == "privileged", name, fit))
             fit = load_ceiling(folder).fit
-            drive(out / "closed" / kind / f"round_{round_}", args.drive, policy=str(folder))
-            success = episode_success(out / "closed" / kind / f"round_{round_}", families)
+            closed = out / "closed" / (method if round_ else kind) / f"round_{round_}"
+            drive(closed, args.drive, policy=str(folder))
+            success = episode_success(closed, families)
             best = min(fit["curve"], key=lambda point: point["val_L2"])
             row = {
-                "ceiling": kind,
+                "ceiling": method,
                 "round": round_,
                 "dagger_samples": fit["dagger_samples"],
                 "val_L2": best["val_L2"],
@@ -167,9 +215,8 @@ def main(args: DaggerCeilingsConfig) -> None:
                 row[name] = {"mean": d.mean, "ci": d.ci}
             rows.append(row)
             print(json.dumps(row), flush=True)
-            write_atomic(
-                out / "dagger_ceilings.json", json.dumps({"settings": asdict(args), "rows": rows}, indent=2)
-            )
+            report = out / f"dagger_ceilings{'_takeover' if takeover else ''}.json"
+            write_atomic(report, json.dumps({"settings": asdict(args), "rows": rows}, indent=2))
     print(f"\nClosed loop: {args.drive.episodes} validation episodes per family of {families}")
     print(f"{REFERENCE}: success {reference.mean():.2f}")
     print("| ceiling | round | DAgger samples | val L2@T (m) | success | minus round 0 ", end="")

@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lerobot_autotraces.setting_ranges import Range, check_fields
+from lerobot_autotraces.setting_ranges import Range, check_fields, parse_image_size
 
 from .errors import ConversionError
 from .resample import SamplingSettings
@@ -55,8 +55,6 @@ CONVERT_RANGES: dict[str, Range] = {
     "min_segment_frames": Range(1, 1_000_000, whole=True),
     "seed": Range(0, 2**63 - 1, whole=True),
 }
-# Largest output image side (pixels).
-MAX_IMAGE_SIDE = 4096
 
 
 @dataclass
@@ -137,12 +135,7 @@ class ConvertConfig:
         check_fields(self, CONVERT_RANGES, prefix="--", error=ConversionError)
         if not float(self.fps).is_integer():
             raise ConversionError(f"--fps must be a positive whole number (LeRobot's fps), not {self.fps}")
-        sides = self.image_size.lower().partition("x")[::2]
-        if not all(side.isdigit() and 0 < int(side) <= MAX_IMAGE_SIDE for side in sides):
-            raise ConversionError(
-                f"--image_size must be WIDTHxHEIGHT with sides in [1, {MAX_IMAGE_SIDE}], e.g. 160x120, "
-                f"not {self.image_size!r}"
-            )
+        parse_image_size(self.image_size, error=ConversionError)
         checks = {
             "--test_fraction must be in [0, 1)": 0 <= self.test_fraction < 1,
             "--val_fraction must be in [0, 1)": 0 <= self.val_fraction < 1,
@@ -154,8 +147,7 @@ class ConvertConfig:
 
     @property
     def width_height(self) -> tuple[int, int]:
-        width, _, height = self.image_size.lower().partition("x")
-        return int(width), int(height)
+        return parse_image_size(self.image_size, error=ConversionError)
 
     @property
     def dataset_repo_id(self) -> str:

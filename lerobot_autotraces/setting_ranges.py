@@ -67,3 +67,19 @@ def check_fields(
 ) -> None:
     """`check_ranges` on a config object's attributes."""
     check_ranges({name: getattr(config, name) for name in ranges}, ranges, prefix, error)
+
+
+# Largest image side (pixels) any command writes: a 4096x4096 frame is 48 MiB before compression.
+MAX_IMAGE_SIDE = 4096
+
+
+def parse_image_size(
+    text: str, option: str = "--image_size", example: str = "160x120", error: type[Exception] = ValueError
+) -> tuple[int, int]:
+    """(width, height) of a `WIDTHxHEIGHT` option, each side in [1, MAX_IMAGE_SIDE]; refused otherwise."""
+    width, _, height = text.lower().partition("x")
+    if not all(side.isdigit() and 0 < int(side) <= MAX_IMAGE_SIDE for side in (width, height)):
+        raise error(
+            f"{option} must be WIDTHxHEIGHT with sides in [1, {MAX_IMAGE_SIDE}], e.g. {example}, not {text!r}"
+        )
+    return int(width), int(height)

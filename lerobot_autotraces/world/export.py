@@ -33,7 +33,7 @@ from lerobot_autotraces.world.raw_writers import (
 )
 
 from ..cli import command
-from ..setting_ranges import Range, check_fields
+from ..setting_ranges import Range, check_fields, parse_image_size
 from .recovery import RecoverySettings
 from .render import Camera, Renderer
 from .scenes import FAMILIES, episode_scene
@@ -93,19 +93,10 @@ WORLD_RANGES: dict[str, Range] = {
     "max_duration_s": Range(0.0, 3600.0, low_open=True),
     "jpeg_quality": Range(1, 100, whole=True),
 }
-# Largest image side (pixels): a 4096x4096 frame is 48 MiB before JPEG.
-MAX_IMAGE_SIDE = 4096
 
 
 def _parse_size(text: str) -> tuple[int, int]:
-    width, _, height = text.lower().partition("x")
-    sides = (width, height)
-    if not all(side.isdigit() and 0 < int(side) <= MAX_IMAGE_SIDE for side in sides):
-        raise WorldError(
-            f"--image_size must be WIDTHxHEIGHT with sides in [1, {MAX_IMAGE_SIDE}], e.g. 640x480, "
-            f"not {text!r}"
-        )
-    return int(width), int(height)
+    return parse_image_size(text, example="640x480", error=WorldError)
 
 
 @dataclass
