@@ -17,9 +17,9 @@ before a crash) and drives on, and the recordings, converted by `autotraces-conv
 training recordings; what a VLM would train on, judged by the ceiling that reads the same samples.
 
 `--data` is a converted world (its train and val splits, e.g. `recovery_ceilings.py`'s OUT/data/plain).
-Writes OUT/dagger_ceilings.json (with takeover labels OUT/dagger_ceilings_takeover.json), rewritten after
-every round, so a stopped run keeps what it measured and resumes from its saved rounds, and prints a
-Markdown table.
+Writes OUT/dagger_ceilings.json (with takeover labels OUT/dagger_ceilings_takeover[_DRIVER].json),
+rewritten after every round, so a stopped run keeps what it measured and resumes from its saved rounds,
+and prints a Markdown table.
 """
 
 import json
@@ -92,7 +92,9 @@ def collect(
     return np.stack(inputs), np.stack(futures)
 
 
-def takeover_samples(folder: Path, driver: Path, kind: str, history: int, families: str, seed: int, args):
+def takeover_samples(
+    folder: Path, driver: Path | str, kind: str, history: int, families: str, seed: int, args
+):
     """(inputs, futures) of the takeover recordings `driver` leads into, written and converted in
     `folder` (each step skipped when complete)."""
     raw = folder / "raw"
@@ -131,6 +133,9 @@ class DaggerCeilingsConfig:
     # Labels: states (expert_future on every visited state) or takeover (autotraces-takeover recordings;
     # the round's corpus seed is collect_seed + round).
     labels: str = "states"
+    # Takeover labels: who drives before the expert takes over, `last` (the last round's ceiling: DAgger)
+    # or a reference (straight_to_goal, constant_velocity: new scenes, the same driver, every round).
+    takeover_driver: str = "last"
     # The recordings' corpus seed (the collection seeds are checked against its scenes' seeds) ...
     world_seed: int = 0
     # ... and its number of recordings.
@@ -162,7 +167,9 @@ def main(args: DaggerCeilingsConfig) -> None:
         train, val = (recorded_pairs(data, kind, split, args.horizon) for split in ("train", "val"))
         history = (train[0].shape[1] - (PERCEPTION_WIDTH if kind == "privileged" else 0) - 2) // 2
         added = (np.zeros((0, train[0].shape[1]), np.float32), np.zeros((0, args.horizon, 2), np.float32))
-        method = f"{kind}_takeover" if takeover else kind
+        method = kind
+        if takeover:
+            method += "_takeover" if args.takeover_driver == "last" else f"_takeover_{args.takeover_driver}"
         for round_ in range(args.rounds + 1):
             # Round 0 (the recordings only) is the same fit whichever labels follow.
             folder = out / (method if round_ else kind) / f"round_{round_}"
@@ -172,8 +179,9 @@ def main(args: DaggerCeilingsConfig) -> None:
                 scenes = {corpus_scene_seed(seed, k) for k in range(args.collect_episodes)}
                 if scenes & (recorded | validation):
                     raise ValueError(f"takeover corpus seed {seed} draws recording or validation scenes")
+                driver = last if args.takeover_driver == "last" else args.takeover_driver
                 new = takeover_samples(
-                    out / method / f"takeover_{round_}", last, kind, history, args.drive.tasks, seed, args
+                    out / method / f"takeover_{round_}", driver, kind, history, args.drive.tasks, seed, args
                 )
                 added = (np.concatenate([added[0], new[0]]), np.concatenate([added[1], new[1]]))
             elif round_:  # the last round's ceiling drives, the expert labels what it visits
@@ -215,7 +223,7 @@ def main(args: DaggerCeilingsConfig) -> None:
                 row[name] = {"mean": d.mean, "ci": d.ci}
             rows.append(row)
             print(json.dumps(row), flush=True)
-            report = out / f"dagger_ceilings{'_takeover' if takeover else ''}.json"
+            report = out / f"dagger_ceilings{method[len(kind) :]}.json"
             write_atomic(report, json.dumps({"settings": asdict(args), "rows": rows}, indent=2))
     print(f"\nClosed loop: {args.drive.episodes} validation episodes per family of {families}")
     print(f"{REFERENCE}: success {reference.mean():.2f}")

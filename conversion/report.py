@@ -4,6 +4,8 @@ import json
 from pathlib import Path
 from typing import Any
 
+from lerobot_autotraces.jsonl_log import write_atomic
+
 from .splits import SPLITS
 
 STAGES = ("decoding", "resampling", "encoding")
@@ -45,4 +47,5 @@ def build_report(
 
 
 def write_report(path: Path, report: dict[str, Any]) -> None:
-    path.write_text(json.dumps(report, indent=2))
+    """The report is what marks a conversion complete: written whole or not at all."""
+    write_atomic(path, json.dumps(report, indent=2))

@@ -36,7 +36,7 @@ from tqdm import tqdm
 from ..camera import CameraConfig, resolve_camera
 from ..cli import command, refuse
 from ..dataset_contract import NavigationMetadataError, read_navigation_metadata
-from ..jsonl_log import JsonlLogError
+from ..jsonl_log import JsonlLogError, write_atomic
 from ..rationale import COT_STYLE
 from .backends import (
     Backend,
@@ -268,7 +268,7 @@ def run(cfg: AnnotateConfig) -> dict[str, Any]:
         "written_shards": [str(p.relative_to(root)) for p in written],
         "cache": str(cache.path),
     }
-    (cache_dir / "report.json").write_text(json.dumps(report, indent=2, ensure_ascii=False))
+    write_atomic(cache_dir / "report.json", json.dumps(report, indent=2, ensure_ascii=False))
     return report
 
 

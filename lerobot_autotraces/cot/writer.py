@@ -25,6 +25,7 @@ from lerobot.datasets.language import (
     language_feature_info,
 )
 
+from ..jsonl_log import write_atomic
 from ..rationale import register_cot_style
 
 
@@ -45,12 +46,6 @@ def _rewrite(table: pa.Table, rationales: dict[int, str], annotated: set[int], s
     others = [name for name in names if name not in LANGUAGE_COLUMNS]
     columns = [table.column(name) for name in others] + [persistent, pa.array(events)]
     return pa.Table.from_arrays(columns, names=[*others, LANGUAGE_PERSISTENT, LANGUAGE_EVENTS])
-
-
-def _replace_json(path: Path, value: dict) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(value, indent=4, ensure_ascii=False))
-    os.replace(tmp, path)
 
 
 def write_rationales(
@@ -79,5 +74,5 @@ def write_rationales(
     info = json.loads(info_path.read_text())
     features = {**info["features"], **json.loads(json.dumps(language_feature_info()))}
     if features != info["features"]:
-        _replace_json(info_path, {**info, "features": features})
+        write_atomic(info_path, json.dumps({**info, "features": features}, indent=4, ensure_ascii=False))
     return [path for _, path in staged]

@@ -613,7 +613,7 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         families = cfg.closed_loop_families()
         closed = run_closed_loop(cfg.closed_loop, trained, _closed_loop_root(cfg), cfg, families)
         summary["closed_loop"] = closed
-    (Path(cfg.output_dir) / "benchmark.json").write_text(json.dumps(summary, indent=2))
+    write_atomic(Path(cfg.output_dir) / "benchmark.json", json.dumps(summary, indent=2))
     return results
 
 

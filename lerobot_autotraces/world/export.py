@@ -33,6 +33,7 @@ from lerobot_autotraces.world.raw_writers import (
 )
 
 from ..cli import command
+from ..jsonl_log import write_atomic
 from ..setting_ranges import Range, check_fields, parse_image_size
 from .recovery import RecoverySettings
 from .render import Camera, Renderer
@@ -319,7 +320,7 @@ def write_manifest(
         **(extra or {}),
         "files": entries,
     }
-    (cfg.output_dir / MANIFEST).write_text(json.dumps(manifest, indent=1) + "\n")
+    write_atomic(cfg.output_dir / MANIFEST, json.dumps(manifest, indent=1) + "\n")
     frames = sum(entry["frames"] for entry in entries)
     reached = sum(entry["reached_goal"] for entry in entries)
     logger.info(
