@@ -43,7 +43,7 @@ from lerobot_autotraces.eval.ceiling_fit import (
 )
 from lerobot_autotraces.eval.closed_loop import task_list
 from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver
-from lerobot_autotraces.eval.evaluate import DatasetRef
+from lerobot_autotraces.eval.configuration_eval import DatasetRef
 from lerobot_autotraces.eval.metrics import paired_difference
 from lerobot_autotraces.eval.privileged_ceiling import privileged_pairs
 from lerobot_autotraces.eval.privileged_perception import PERCEPTION_WIDTH, env_perception

@@ -14,7 +14,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from lerobot_autotraces.cli import command, refuse
-from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
+from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
+from lerobot_autotraces.eval.evaluate import evaluate
 from lerobot_autotraces.eval.predictors import PolicyPredictor, load_policy_config
 
 VARIANTS = {

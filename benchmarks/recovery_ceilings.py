@@ -23,7 +23,7 @@ import numpy as np
 from lerobot_autotraces.cli import command
 from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, is_ceiling, load_ceiling, save_ceiling
 from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, evaluate_closed_loop_tasks, task_list
-from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef
+from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
 from lerobot_autotraces.eval.metrics import paired_difference
 from lerobot_autotraces.eval.privileged_ceiling import fit_privileged_ceiling
 from lerobot_autotraces.eval.state_ceiling import fit_ceiling

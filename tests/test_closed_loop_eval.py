@@ -8,7 +8,8 @@ import pytest
 
 from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, HIGHER_IS_BETTER, evaluate_closed_loop
 from lerobot_autotraces.eval.closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec
-from lerobot_autotraces.eval.evaluate import EvalConfig, main
+from lerobot_autotraces.eval.configuration_eval import EvalConfig
+from lerobot_autotraces.eval.evaluate import main
 from lerobot_autotraces.eval.metrics import EvalError
 
 from .refusals import refusal

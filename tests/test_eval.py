@@ -6,7 +6,8 @@ import pytest
 import torch
 
 from lerobot_autotraces.eval.baselines import constant_velocity, goal_line
-from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
+from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
+from lerobot_autotraces.eval.evaluate import evaluate
 from lerobot_autotraces.eval.metrics import HorizonAccumulator
 from lerobot_autotraces.geometry import compose_actions
 

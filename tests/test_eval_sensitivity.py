@@ -8,7 +8,8 @@ import pytest
 import torch
 
 from lerobot_autotraces.dataset_contract import IMAGE_KEY, STATE_KEY
-from lerobot_autotraces.eval.evaluate import DatasetRef, EvalConfig, evaluate
+from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig
+from lerobot_autotraces.eval.evaluate import evaluate
 from lerobot_autotraces.eval.metrics import EvalError, prediction_spread
 from lerobot_autotraces.eval.predictors import HorizonPrediction, Predictor
 from lerobot_autotraces.eval.sensitivity import withhold

@@ -18,14 +18,9 @@ from conversion.convert import ConvertConfig, convert
 from conversion.merge import EPISODE_SOURCES as CONVERTER_EPISODE_SOURCES
 from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
 from lerobot_autotraces.eval import evaluate as evaluate_module
+from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
 from lerobot_autotraces.eval.dataset_checks import EPISODE_SOURCES
-from lerobot_autotraces.eval.evaluate import (
-    DatasetRef,
-    EvalConfig,
-    PolicyRef,
-    evaluate,
-    main,
-)
+from lerobot_autotraces.eval.evaluate import evaluate, main
 from lerobot_autotraces.eval.metrics import (
     INTERVAL_METRICS,
     Bootstrap,

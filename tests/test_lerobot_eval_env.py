@@ -106,7 +106,7 @@ def test_lerobot_eval_runs_autotraces_live_in_the_environment(autotraces_checkpo
 
 def test_closed_loop_evaluation_of_a_checkpoint(autotraces_checkpoint, tmp_path):
     from lerobot_autotraces.eval.closed_loop import evaluate_closed_loop
-    from lerobot_autotraces.eval.evaluate import EvalConfig, PolicyRef
+    from lerobot_autotraces.eval.configuration_eval import EvalConfig, PolicyRef
 
     cfg = EvalConfig(
         policy=PolicyRef(path=str(autotraces_checkpoint)),

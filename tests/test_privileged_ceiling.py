@@ -11,7 +11,7 @@ from lerobot_autotraces.backbones.world_vision import visible_column_angles
 from lerobot_autotraces.dataset_contract import ACTION_KEY, IMAGE_SHAPE, step_actions
 from lerobot_autotraces.envs import SocialNavEnv
 from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig
-from lerobot_autotraces.eval.evaluate import DatasetRef
+from lerobot_autotraces.eval.configuration_eval import DatasetRef
 from lerobot_autotraces.eval.evaluate import main as eval_main
 from lerobot_autotraces.eval.metrics import EvalError
 from lerobot_autotraces.eval.privileged_ceiling import (

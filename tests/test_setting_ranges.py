@@ -12,14 +12,9 @@ from lerobot_autotraces.cot.backends.openai_compatible import OPENAI_SETTING_RAN
 from lerobot_autotraces.envs.configuration_social_nav import AutoTracesSocialNavEnv
 from lerobot_autotraces.envs.social_nav_env import ENV_SETTING_RANGES
 from lerobot_autotraces.eval.benchmark import SUITE_RANGES, BenchmarkConfig
-from lerobot_autotraces.eval.closed_loop import CLOSED_LOOP_RANGES
 from lerobot_autotraces.eval.closed_loop_suite import SUITE_CLOSED_LOOP_RANGES, ClosedLoopSpec
-from lerobot_autotraces.eval.evaluate import (
-    OPEN_LOOP_RANGES,
-    EvalConfig,
-    check_closed_loop_options,
-    check_options,
-)
+from lerobot_autotraces.eval.configuration_eval import CLOSED_LOOP_RANGES, OPEN_LOOP_RANGES, EvalConfig
+from lerobot_autotraces.eval.evaluate import check_closed_loop_options, check_options
 from lerobot_autotraces.eval.metrics import EvalError
 from lerobot_autotraces.sample_data import SAMPLE_DATA_RANGES, SampleDataConfig
 from lerobot_autotraces.setting_ranges import Range

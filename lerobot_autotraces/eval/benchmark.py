@@ -46,7 +46,8 @@ from .closed_loop_suite import (
     closed_loop_learning_curve,
     run_closed_loop,
 )
-from .evaluate import DatasetRef, EvalConfig, PolicyRef, evaluate
+from .configuration_eval import DatasetRef, EvalConfig, PolicyRef
+from .evaluate import evaluate
 from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from .predictors import PolicyPredictor, Predictor

@@ -23,27 +23,16 @@ import numpy as np
 from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
-from ..envs.configuration_social_nav import MAX_ENVS
 from ..jsonl_log import JsonlLogError, missing_fields, read_log, write_atomic
-from ..setting_ranges import Range, check_ranges
+from ..setting_ranges import check_ranges
 from ..world.scenes import FAMILIES
 from .closed_loop_drivers import REFERENCES, Driver, ReferenceDriver, make_driver, stack_observations
+from .configuration_eval import CLOSED_LOOP_RANGES, EvalConfig
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
 from .owned_paths import remove_owned
 from .rollout_plots import RolloutPicture, outcome, plot_rollouts
 
 logger = logging.getLogger(__name__)
-# Seeds are the scenes' and gymnasium's: whole numbers in [0, 2**32).
-SEED_LIMIT = 2**32
-# The range of each closed-loop option that sizes its time or memory (the seed's top is SEED_LIMIT less
-# the episodes, checked with them).
-CLOSED_LOOP_RANGES: dict[str, Range] = {
-    "episodes": Range(1, 100_000, whole=True),
-    "batch_size": Range(1, MAX_ENVS, whole=True),
-    "n_action_steps": Range(1, 100, whole=True, optional=True),
-    "max_plots": Range(0, 1000, whole=True),
-}
-
 EPISODES_FILE = "episodes.jsonl"
 # Top-down picture of each episode run (seed_<seed>.npz), from which rollouts.png is drawn.
 ROLLOUTS_DIR = "rollouts"
@@ -101,7 +90,7 @@ def task_list(value: str | list[str] | None, where: str = "--tasks") -> list[str
     return names
 
 
-def _settings(cfg) -> dict:
+def _settings(cfg: EvalConfig) -> dict:
     """What makes two runs' episodes the same: a resumed run must match them."""
     settings = {
         "method": cfg.policy.path or cfg.baseline,
@@ -116,7 +105,7 @@ def _settings(cfg) -> dict:
     return settings
 
 
-def _make_driver(cfg, env_cfg: AutoTracesSocialNavEnv) -> Driver:
+def _make_driver(cfg: EvalConfig, env_cfg: AutoTracesSocialNavEnv) -> Driver:
     if (cfg.policy.path is None) == (cfg.baseline is None):
         raise EvalError("give exactly one of --policy.path=CHECKPOINT or --baseline=NAME.")
     if cfg.baseline is not None:
@@ -243,7 +232,7 @@ def _table(name: str, summary: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def evaluate_closed_loop(cfg) -> dict:
+def evaluate_closed_loop(cfg: EvalConfig) -> dict:
     """Run `cfg.episodes` seeded episodes of `cfg.task` with one method; write and return its metrics."""
     if cfg.tasks is not None:
         raise EvalError("several --tasks run through evaluate_closed_loop_tasks, one --task here.")
@@ -302,7 +291,7 @@ def evaluate_closed_loop(cfg) -> dict:
     return result
 
 
-def _task_config(cfg, task: str):
+def _task_config(cfg: EvalConfig, task: str) -> EvalConfig:
     """The one-family run of `task` within a `--tasks` run: OUT/<task>, paired with OTHER/<task>."""
     return replace(
         cfg,
@@ -335,7 +324,7 @@ def cell(row: dict) -> str:
     return f"{row['mean']:.2f}{ci}"
 
 
-def evaluate_closed_loop_tasks(cfg) -> dict:
+def evaluate_closed_loop_tasks(cfg: EvalConfig) -> dict:
     """`--tasks`: one block of `cfg.episodes` seeded episodes per scene family into OUT/<task>/, then
     OUT/summary.json and OUT/summary.md with every family's metrics. Every family's folder (and its
     `--compare_to` counterpart) is checked before the first episode runs."""

@@ -10,7 +10,6 @@ from ..envs.social_nav_env import check_env_settings
 from ..setting_ranges import Range, check_fields
 from .closed_loop import (
     DEFAULT_TASK,
-    SEED_LIMIT,
     TABLE_METRICS,
     cell,
     check_counts,
@@ -21,7 +20,7 @@ from .closed_loop import (
     task_list,
 )
 from .closed_loop_drivers import REFERENCES
-from .evaluate import EvalConfig, PolicyRef
+from .configuration_eval import SEED_LIMIT, EvalConfig, PolicyRef
 
 # Paired differences reported against the compared method and the references.
 COMPARED_METRICS = ("success", "collision", "spl")

@@ -36,8 +36,8 @@ from .ceiling_fit import (
     fit_state_mlp,
     future_pairs,
 )
+from .configuration_eval import DatasetRef
 from .dataset_checks import EPISODE_SOURCES
-from .evaluate import DatasetRef
 from .metrics import EvalError
 from .predictors import HorizonPrediction, Predictor
 from .privileged_perception import PERCEPTION_WIDTH, perception

@@ -23,7 +23,8 @@ from .ceiling_fit import (
     future_pairs,
     save_ceiling,
 )
-from .evaluate import BAD_INPUT, DatasetRef, EvalConfig, check_options, evaluate, log_open_loop
+from .configuration_eval import DatasetRef, EvalConfig
+from .evaluate import BAD_INPUT, check_options, evaluate, log_open_loop
 from .metrics import EvalError
 from .predictors import HorizonPrediction, Predictor
 from .privileged_ceiling import (
