@@ -16,6 +16,7 @@ from lerobot_autotraces.eval.closed_loop_suite import SUITE_CLOSED_LOOP_RANGES, 
 from lerobot_autotraces.eval.configuration_eval import CLOSED_LOOP_RANGES, OPEN_LOOP_RANGES, EvalConfig
 from lerobot_autotraces.eval.evaluate import check_closed_loop_options, check_options
 from lerobot_autotraces.eval.metrics import EvalError
+from lerobot_autotraces.eval.takeover_recordings import TAKEOVER_RANGES, TakeoverConfig
 from lerobot_autotraces.sample_data import SAMPLE_DATA_RANGES, SampleDataConfig
 from lerobot_autotraces.setting_ranges import Range
 from lerobot_autotraces.world.export import WORLD_RANGES, WorldConfig, WorldError
@@ -33,6 +34,7 @@ TABLES = {
     "SAMPLE_DATA_RANGES": (SAMPLE_DATA_RANGES, SampleDataConfig),
     "WORLD_RANGES": (WORLD_RANGES, WorldConfig),
     "RECOVERY_RANGES": (RECOVERY_RANGES, RecoverySettings),
+    "TAKEOVER_RANGES": (TAKEOVER_RANGES, TakeoverConfig),
     "CONVERT_RANGES": (CONVERT_RANGES, ConvertConfig),
 }
 
