@@ -101,6 +101,9 @@ def test_takeover_recordings_start_where_the_driver_went_and_convert(tmp_path, c
     assert "is after" in refusal(
         capsys, main, [f"--output_dir={tmp_path / 'm'}", "--takeover_min_s=5", "--takeover_max_s=1"]
     )
+    assert "do not apply" in refusal(
+        capsys, main, [f"--output_dir={tmp_path / 'r'}", "--recovery.start_yaw_deg=30"]
+    )
     line = refusal(capsys, main, [f"--output_dir={tmp_path / 'd'}", f"--driver={tmp_path / 'nothing'}"])
     assert "--driver=" in line and "checkpoint" in line
     assert not (tmp_path / "d").exists()  # nothing was written for a driver that does not load

@@ -79,6 +79,11 @@ class TakeoverConfig(WorldConfig):
     def __post_init__(self) -> None:
         super().__post_init__()
         check_fields(self, TAKEOVER_RANGES, prefix="--", error=WorldError)
+        if self.recovery.start_offset_m or self.recovery.start_yaw_deg:
+            raise WorldError(
+                "--recovery.start_offset_m and --recovery.start_yaw_deg do not apply: each recording starts "
+                "at the driver's takeover state (--recovery.push_* still do)"
+            )
         if self.takeover_min_s > self.takeover_max_s:
             raise WorldError(
                 f"--takeover_min_s={self.takeover_min_s:g} is after --takeover_max_s={self.takeover_max_s:g}"
