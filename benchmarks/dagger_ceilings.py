@@ -133,6 +133,9 @@ class DaggerCeilingsConfig:
     # Labels: states (expert_future on every visited state) or takeover (autotraces-takeover recordings;
     # the round's corpus seed is collect_seed + round).
     labels: str = "states"
+    # Per-state labels with the history of every labelled state replaced by a standstill, as a recording's
+    # first frames have it (an ablation: the same visited states, cached by the plain run).
+    standstill_history: bool = False
     # Takeover labels: who drives before the expert takes over, `last` (the last round's ceiling: DAgger)
     # or a reference (straight_to_goal, constant_velocity: new scenes, the same driver, every round).
     takeover_driver: str = "last"
@@ -157,6 +160,8 @@ def main(args: DaggerCeilingsConfig) -> None:
         raise ValueError(f"--kinds: unknown {unknown}; choose from {', '.join(KINDS)}")
     if args.labels not in LABELS:
         raise ValueError(f"--labels={args.labels}: choose from {', '.join(LABELS)}")
+    if args.standstill_history and args.labels != "states":
+        raise ValueError("--standstill_history=true ablates per-state labels: it needs --labels=states")
     recorded = {corpus_scene_seed(args.world_seed, k) for k in range(args.recordings)}
     validation = {args.drive.seed + k for k in range(args.drive.episodes * len(families))}
     rows: list[dict] = []
@@ -170,6 +175,8 @@ def main(args: DaggerCeilingsConfig) -> None:
         method = kind
         if takeover:
             method += "_takeover" if args.takeover_driver == "last" else f"_takeover_{args.takeover_driver}"
+        elif args.standstill_history:
+            method += "_standstill"
         for round_ in range(args.rounds + 1):
             # Round 0 (the recordings only) is the same fit whichever labels follow.
             folder = out / (method if round_ else kind) / f"round_{round_}"
@@ -195,10 +202,10 @@ def main(args: DaggerCeilingsConfig) -> None:
                     states, futures = collect(last, history, seeds, args.horizon, args.max_steps)
                     np.savez(cache, states=states, futures=futures)
                 new = np.load(cache)
-                added = (
-                    np.concatenate([added[0], new["states"]]),
-                    np.concatenate([added[1], new["futures"]]),
-                )
+                states = new["states"].copy()
+                if args.standstill_history:  # every past waypoint where the robot is: (0, 0) in its frame
+                    states[:, : 2 * history] = 0.0
+                added = (np.concatenate([added[0], states]), np.concatenate([added[1], new["futures"]]))
             if not is_ceiling(folder):
                 pairs = (np.concatenate([train[0], added[0]]), np.concatenate([train[1], added[1]]))
                 model, curve = fit_state_mlp(pairs, val, CeilingFitConfig())
