@@ -108,6 +108,7 @@ def takeover_samples(
                 workers=2,
                 driver=str(driver),
                 history_length=history,
+                lead_in_s=args.takeover_lead_in_s,
                 overwrite=True,
             )
         )
@@ -139,6 +140,9 @@ class DaggerCeilingsConfig:
     # Takeover labels: who drives before the expert takes over, `last` (the last round's ceiling: DAgger)
     # or a reference (straight_to_goal, constant_velocity: new scenes, the same driver, every round).
     takeover_driver: str = "last"
+    # Takeover labels: the driver's last seconds written ahead of each recording as its first frames'
+    # history (autotraces-takeover --lead_in_s; 0 = none, a standstill history).
+    takeover_lead_in_s: float = 10.0
     # The recordings' corpus seed (the collection seeds are checked against its scenes' seeds) ...
     world_seed: int = 0
     # ... and its number of recordings.
@@ -175,6 +179,7 @@ def main(args: DaggerCeilingsConfig) -> None:
         method = kind
         if takeover:
             method += "_takeover" if args.takeover_driver == "last" else f"_takeover_{args.takeover_driver}"
+            method += f"_lead_{args.takeover_lead_in_s:g}s" if args.takeover_lead_in_s else ""
         elif args.standstill_history:
             method += "_standstill"
         for round_ in range(args.rounds + 1):

@@ -5,10 +5,12 @@ and with the odometry interpolated at that frame's time (yaw along the shorter a
 one frame to the next is cut where data is missing, where the odometry jumps faster than a robot
 can move, and where the robot stops or reverses (GNM's rule: forward motion, the displacement
 projected on the heading, below 1e-5 m). Faults (NaN, duplicate or out-of-order stamps, jumps,
-undecodable images) are named in `Timeline.faults`; ordinary cuts are only counted.
+undecodable images) are named in `Timeline.faults`; ordinary cuts are only counted. Odometry from before
+the first image is kept at the same rate (`Timeline.lead`) as the history of the first frames: the robot
+was already driving, and a history clamped to its first pose would say it stood still.
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -22,6 +24,8 @@ CUT_REASONS = ("stop_or_reverse", "odometry_jump", "missing_data", "undecodable_
 JUMP_MIN_DT_S = 0.1
 # Faults of one kind named in the report per recording; the rest are counted.
 MAX_NAMED_FAULTS = 10
+# Most poses kept from before the first image: the longest history a dataset holds.
+MAX_LEAD_POSES = 64
 
 
 @dataclass(frozen=True)
@@ -47,6 +51,8 @@ class Timeline:
     linked: np.ndarray  # (K-1,) bool: the step k -> k+1 stays inside one segment
     cuts: dict[str, int]  # steps or frames cut, per CUT_REASONS
     faults: list[str]  # what was wrong with the input, one line each
+    # (M, 3) odometry at times[0] - M/fps, ..., times[0] - 1/fps: the history of slot 0 (M may be 0).
+    lead: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def drop_undecodable(self, slots: list[int]) -> None:
         """Frames whose image did not decode leave the timeline; segments split there."""
@@ -131,6 +137,22 @@ def _pair(img_t: np.ndarray, grid: np.ndarray, tolerance: float) -> tuple[np.nda
     return nearest, paired
 
 
+def _lead(
+    odo_t: np.ndarray, odo_p: np.ndarray, start: float, first: np.ndarray, settings: SamplingSettings
+) -> np.ndarray:
+    """Odometry at start - M/fps, ..., start - 1/fps for the longest run M (up to MAX_LEAD_POSES) that
+    lies within the odometry's range and moves no faster than the speed cap on the way to `first`."""
+    times = start - np.arange(MAX_LEAD_POSES, 0, -1) / settings.fps
+    poses, near = _interpolate(odo_t, odo_p, times, settings.pair_tolerance_s)
+    joined = np.concatenate([poses, first[None]])
+    dt = 1.0 / settings.fps
+    fast = np.linalg.norm(np.diff(joined[:, :2], axis=0), axis=1) > settings.max_speed_mps * max(
+        dt, JUMP_MIN_DT_S
+    )
+    broken = np.flatnonzero(~near | fast)  # a pose out of range, or the step after it a jump
+    return poses[broken[-1] + 1 :] if len(broken) else poses
+
+
 def sample(streams: Streams, settings: SamplingSettings) -> Timeline:
     """Pair, resample and mark the cuts of one recording; RecordingError when nothing is usable."""
     faults = list(streams.dropped)
@@ -189,6 +211,7 @@ def sample(streams: Streams, settings: SamplingSettings) -> Timeline:
     cuts["odometry_jump"] = int(jump_cut.sum() + in_jump.sum())
     cuts["stop_or_reverse"] = int(stop_cut.sum())
     return Timeline(
+        lead=_lead(odo_t, odo_p, times[0], poses[0], settings),
         image_index=np.where(paired, image_order[nearest], -1),
         times=times,
         poses=poses,

@@ -120,8 +120,9 @@ def _write(
     )
     bar.reset(total=sum(stop - start - 1 for start, stop in segments))
     for start, stop in segments:
+        lead = timeline.lead if start == 0 else None  # odometry before the first image: slot 0's history
         states, actions, poses = segment_frames(
-            timeline.poses[start:stop], settings.history_length, settings.goal_steps
+            timeline.poses[start:stop], settings.history_length, settings.goal_steps, lead
         )
         for k in range(len(actions)):
             frame = {

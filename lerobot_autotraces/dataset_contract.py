@@ -152,16 +152,22 @@ def wrap_angle(angle: np.ndarray) -> np.ndarray:
     return (angle + np.pi) % (2 * np.pi) - np.pi
 
 
-def robot_frame_states(poses: np.ndarray, history_length: int, goal_steps: int) -> np.ndarray:
+def robot_frame_states(
+    poses: np.ndarray, history_length: int, goal_steps: int, lead: np.ndarray | None = None
+) -> np.ndarray:
     """`observation.state` (K, 2L+2): waypoints t-L..t-1 then the goal t+goal_steps, in the frame at t.
 
-    Indices before the segment start clamp to its first pose and the goal clamps to its last pose,
-    so every frame of a segment carries the same layout without padding.
+    The history reads `lead` (M, 3), poses at the same rate before the segment's first (the odometry a
+    recording holds before its first image), where it reaches back; earlier indices clamp to the first
+    pose there is, and the goal clamps to the last pose, so every frame carries the same layout without
+    padding.
     """
-    t = np.arange(len(poses))
+    lead = np.zeros((0, 3)) if lead is None else np.asarray(lead, dtype=np.float64).reshape(-1, 3)
+    joined = np.concatenate([lead, poses])
+    t = np.arange(len(poses)) + len(lead)
     past = np.maximum(t[:, None] + np.arange(-history_length, 0)[None, :], 0)
-    goal = np.minimum(t + goal_steps, len(poses) - 1)
-    points = np.concatenate([poses[past, :2], poses[goal, None, :2]], axis=1)
+    goal = np.minimum(t + goal_steps, len(joined) - 1)
+    points = np.concatenate([joined[past, :2], joined[goal, None, :2]], axis=1)
     return to_frame(points, poses[:, None, :]).reshape(len(poses), -1).astype(np.float32)
 
 
@@ -178,14 +184,14 @@ def step_actions(poses: np.ndarray) -> np.ndarray:
 
 
 def segment_frames(
-    poses: np.ndarray, history_length: int, goal_steps: int
+    poses: np.ndarray, history_length: int, goal_steps: int, lead: np.ndarray | None = None
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The K-1 frames of a segment of K poses: (`observation.state`, `action`, `pose`) rows.
 
     States and goals are computed from all K poses (a goal may be the final pose); the final pose is
     not a frame of its own: it is where the last frame's action ends.
     """
-    states = robot_frame_states(poses, history_length, goal_steps)[:-1]
+    states = robot_frame_states(poses, history_length, goal_steps, lead)[:-1]
     return states, step_actions(poses), poses[:-1].astype(np.float32)
 
 

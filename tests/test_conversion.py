@@ -154,6 +154,28 @@ def test_a_segment_of_k_poses_is_k_minus_1_frames_of_real_motion():
     assert (np.linalg.norm(actions[:, :2], axis=1) > 0.7).all()
 
 
+@dataclass
+class DrivingBeforeTheCamera(Synthetic):
+    """Odometry from 5.5 s before the first image: the robot was already driving when the camera started."""
+
+    def read_streams(self) -> Streams:
+        streams = super().read_streams()
+        pose_times = np.arange(-5.5, self.duration_s + 0.05, 0.02)
+        poses = PATHS[self.path_name](pose_times)
+        poses[:, 2] = wrap_angle(poses[:, 2])
+        return Streams(image_times=streams.image_times, pose_times=pose_times, poses=poses)
+
+
+def test_odometry_before_the_first_image_is_the_first_frames_history(tmp_path):
+    timeline = sample(DrivingBeforeTheCamera("early").read_streams(), SAMPLING)
+    np.testing.assert_allclose(timeline.lead, circle(-np.arange(5.0, 0.0, -1.0)), atol=1e-6)  # -5 .. -1 s
+    assert len(sample(Synthetic("plain").read_streams(), SAMPLING).lead) == 0  # it starts with the camera
+    convert(config(tmp_path, test_fraction=0.0, val_fraction=0.0), [DrivingBeforeTheCamera("early")])
+    first = columns(tmp_path / "out" / "train")["observation.state"][0].reshape(9, 2)
+    past = circle(np.array([-5.0, -5.0, -5.0, -5.0, -4.0, -3.0, -2.0, -1.0]))  # clamps where odometry ends
+    np.testing.assert_allclose(first[:8], in_frame(past[:, :2], circle(np.array(0.0))), atol=1e-4)
+
+
 def test_crop_keeps_the_centre_at_4_to_3():
     image = np.zeros((90, 200, 3), np.uint8)
     image[:, 40:160] = 255  # exactly the central 120 x 90 (4:3) window

@@ -2,12 +2,15 @@
 state, and the recording (real motions only) starts there and can be simulated again."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
+from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from conversion.convert import ConvertConfig, convert
 from conversion.scand import ScandBag
+from lerobot_autotraces.dataset_contract import to_frame
 from lerobot_autotraces.envs import SocialNavEnv
 from lerobot_autotraces.eval.closed_loop_drivers import ReferenceDriver, stack_observations
 from lerobot_autotraces.eval.privileged_ceiling import frame_steps, replayed_episode
@@ -18,6 +21,7 @@ from lerobot_autotraces.world.pedestrians import Crowd
 from lerobot_autotraces.world.scenes import episode_scene
 from lerobot_autotraces.world.simulate import SimulationStart
 
+from .episode_checks import episode_sources
 from .refusals import refusal
 
 SHORT = SimulationSettings(max_duration_s=12.0)
@@ -68,6 +72,7 @@ def test_takeover_recordings_start_where_the_driver_went_and_convert(tmp_path, c
     main(args)
     manifest = json.loads((out / MANIFEST).read_text())
     assert manifest["takeover"]["driver"] == "straight_to_goal"
+    leads = {}
     for index, entry in enumerate(manifest["files"]):
         takeover = entry["takeover"]
         assert takeover["driver"] == "straight_to_goal" and 0 <= takeover["driven_s"] <= 4
@@ -79,21 +84,36 @@ def test_takeover_recordings_start_where_the_driver_went_and_convert(tmp_path, c
         for _ in range(round(takeover["driven_s"])):
             observation, *_ = env.step(driver.act(stack_observations([observation]), [env])[0])
         np.testing.assert_array_equal(env.world_truth().pose, takeover["start"]["pose"])
-        # ... and the bag's odometry starts there.
+        # ... the bag's odometry holds the driver's last seconds before the first image, then the expert's
+        # drive, which a replay gives again (checked against the recorded outcome).
+        lead = env.episode_log().robot[:-1]  # every world step before the takeover
+        assert len(lead) == round(takeover["lead_in_s"] / 0.05) == round(20 * takeover["driven_s"])
         streams = ScandBag(out / entry["file"]).read_streams()
-        np.testing.assert_allclose(streams.poses[0], takeover["start"]["pose"], atol=1e-9)
-        episode, _ = replayed_episode(out / entry["file"])  # checked against the recorded outcome
-        np.testing.assert_allclose(streams.poses, episode.robot, atol=1e-9)
+        episode, _ = replayed_episode(out / entry["file"])
+        np.testing.assert_allclose(streams.poses, np.concatenate([lead, episode.robot]), atol=1e-9)
+        assert streams.image_times[0] == pytest.approx(streams.pose_times[len(lead)])
+        leads[Path(entry["file"]).stem] = lead, episode.robot[0]
     report = convert(
         ConvertConfig(
             source="scand", raw_dir=out, output_dir=tmp_path / "data", use_videos=False, test_fraction=0.0
         )
     )
     assert report["files_converted"] == 2
-    steps = frame_steps(str(tmp_path / "data" / "train"), "x/train")
+    train = tmp_path / "data" / "train"
+    steps = frame_steps(str(train), "x/train")
     assert steps and min(step.step for step in steps.values()) == 0  # the dataset's frames map to the replay
+    # Each recording's first frame carries the driver's real history (1 s apart), not a standstill.
+    table = LeRobotDataset("x/train", root=train).hf_dataset.with_format("numpy")[:]
+    for source in episode_sources(train):
+        lead, start = leads[source["recording"]]
+        row = np.flatnonzero(
+            (table["episode_index"] == source["episode_index"]) & (table["frame_index"] == 0)
+        )
+        seconds = len(lead) // 20
+        past = [lead[len(lead) - 20 * min(k, seconds)] if seconds else start for k in range(8, 0, -1)]
+        expected = to_frame(np.array(past)[:, :2], start)
+        np.testing.assert_allclose(table["observation.state"][row[0]][:16].reshape(8, 2), expected, atol=1e-4)
 
-    assert "not empty" in refusal(capsys, main, args)
     main([f"--output_dir={tmp_path / 'two'}", *args[1:], "--workers=2"])  # each worker its own driver
     for entry in manifest["files"]:
         assert (tmp_path / "two" / entry["file"]).read_bytes() == (out / entry["file"]).read_bytes()

@@ -7,7 +7,9 @@ drive and asks the expert what to do where it went. Here a driver (a LeRobot che
 or a reference) drives a closed-loop episode of each corpus scene; at the takeover the world's planner
 takes the wheel from exactly that state (the robot's motion, the goals reached, every person and the
 noise stream) and drives on to the goal. The recording starts at the takeover, so every stored motion is
-one the expert drove (the dataset contract) and each recording opens where the driver had gone.
+one the expert drove (the dataset contract) and each recording opens where the driver had gone. A SCAND
+bag also holds the driver's last `lead_in_s` of odometry before its first image, so the converter gives the
+first frames the history the driver really had (its motion is history only, never an `action`).
 
     autotraces-takeover --driver=outputs/train/ckpt/pretrained_model --output_dir=raw/takeover \
         --episodes=48 --families=corridor,plaza,street --seed=20000
@@ -55,6 +57,7 @@ TAKEOVER_RANGES: dict[str, Range] = {
     "takeover_min_s": Range(0.0, 3600.0),
     "takeover_max_s": Range(0.0, 3600.0),
     "backoff_s": Range(0.0, 600.0),
+    "lead_in_s": Range(0.0, 600.0),
     "history_length": Range(1, 64, whole=True),
 }
 
@@ -69,6 +72,9 @@ class TakeoverConfig(WorldConfig):
     takeover_max_s: float = 20.0
     # ... or this long before the driver's drive ended (a contact, the goal), if that is earlier (s).
     backoff_s: float = 2.0
+    # The driver's last seconds before the takeover go into a SCAND bag's odometry ahead of the first
+    # image, which the converter reads as the first frames' history (at least history_length / fps).
+    lead_in_s: float = 10.0
     # Past waypoints in the driver's state: its training data's history length.
     history_length: int = 8
     # Torch device of a checkpoint driver.
@@ -108,6 +114,8 @@ class Takeover:
     drive_ended: bool
     # The world state handed over.
     start: SimulationStart
+    # (M, 3) the driver's poses at the world steps before the takeover (the last `lead_in_s`).
+    lead_poses: np.ndarray
 
 
 def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: int) -> Takeover:
@@ -132,11 +140,17 @@ def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: 
             break
         starts.append(env.simulation_start())
     step = max(0, len(starts) - max(1, round(cfg.backoff_s * env.fps))) if ended else planned
-    return Takeover(driven_s=step / env.fps, drive_ended=ended, start=starts[step])
+    dt = env.settings.dt_s
+    row = step * round(1.0 / (env.fps * dt))  # the takeover pose in the log of every world step
+    lead = env.episode_log().robot[max(0, row - round(cfg.lead_in_s / dt)) : row]
+    return Takeover(driven_s=step / env.fps, drive_ended=ended, start=starts[step], lead_poses=lead)
 
 
-def takeover_episode(cfg: TakeoverConfig, driver: Driver, index: int) -> tuple[Episode, dict[str, Any]]:
-    """Recording `index`: the expert's drive from the driver's takeover state, and its manifest entry."""
+def takeover_episode(
+    cfg: TakeoverConfig, driver: Driver, index: int
+) -> tuple[Episode, dict[str, Any], np.ndarray]:
+    """Recording `index`: the expert's drive from the driver's takeover state, its manifest entry and the
+    driver's lead-in poses."""
     scene = episode_scene(cfg.family_list, cfg.seed, index)
     takeover = drive_to_takeover(cfg, driver, scene, index)
     episode = simulate(scene, cfg.simulation(), takeover.start)
@@ -145,10 +159,11 @@ def takeover_episode(cfg: TakeoverConfig, driver: Driver, index: int) -> tuple[E
             "driver": driver.name,
             "driven_s": takeover.driven_s,
             "drive_ended": takeover.drive_ended,
+            "lead_in_s": round(len(takeover.lead_poses) * episode.dt_s, 6),
             "start": takeover.start.to_json(),
         }
     }
-    return episode, entry
+    return episode, entry, takeover.lead_poses
 
 
 def _driver(cfg: TakeoverConfig) -> Driver:
@@ -172,8 +187,8 @@ def _start_worker(cfg: TakeoverConfig) -> None:
 
 
 def _write_takeover(cfg: TakeoverConfig, index: int) -> list[dict[str, Any]]:
-    episode, extra = takeover_episode(cfg, _WORKER_DRIVER[0], index)
-    return write_recording(cfg, index, episode, extra)
+    episode, extra, lead = takeover_episode(cfg, _WORKER_DRIVER[0], index)
+    return write_recording(cfg, index, episode, extra, lead)
 
 
 def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:

@@ -201,10 +201,16 @@ def write_episode(cfg: WorldConfig, index: int) -> list[dict[str, Any]]:
 
 
 def write_recording(
-    cfg: WorldConfig, index: int, episode: Episode, extra: dict[str, Any] | None = None
+    cfg: WorldConfig,
+    index: int,
+    episode: Episode,
+    extra: dict[str, Any] | None = None,
+    lead_poses: np.ndarray | None = None,
 ) -> list[dict[str, Any]]:
     """Render and write `episode` as recording `index` of the corpus; returns its manifest entries (two
-    with GNM twins), `extra` added to each."""
+    with GNM twins), `extra` added to each. `lead_poses` (M, 3), one per world step before the episode's
+    first, go into a SCAND bag's odometry ahead of its first image (the other formats hold one pose per
+    image): the converter reads them as the first frames' history."""
     scene = episode.scene
     robot = recording_robot(cfg, index)
     camera = format_camera(cfg.format, robot, cfg.size)
@@ -240,13 +246,15 @@ def write_recording(
     if cfg.format == "scand":
         t0 = bag_start_s(index)
         entry["odometry_fps"] = 1.0 / episode.dt_s
+        lead = np.zeros((0, 3)) if lead_poses is None else np.asarray(lead_poses).reshape(-1, 3)
+        lead_times = episode.dt_s * np.arange(-len(lead), 0)
         write_scand_bag(
             out / f"{name}.partial",
             robot,
             t0 + episode.times[steps],
             jpegs,
-            t0 + episode.times,
-            episode.robot,
+            t0 + np.concatenate([lead_times, episode.times]),
+            np.concatenate([lead, episode.robot]),
         )
     elif cfg.format == "recon":
         write_recon_hdf5(out / f"{name}.partial", poses[:, :2], poses[:, 2], jpegs, fps=cfg.fps)
