@@ -22,16 +22,13 @@ and GNM writers of `autotraces-world` are used: the converter reads these record
 """
 
 import logging
-import multiprocessing
 import time
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass
 from typing import Any
 
 import cv2
 import numpy as np
 import torch
-from tqdm import tqdm
 
 from ..cli import command
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
@@ -41,6 +38,7 @@ from ..world.export import (
     WorldError,
     prepare_output,
     recording_robot,
+    write_episodes,
     write_manifest,
     write_recording,
 )
@@ -194,25 +192,12 @@ def _write_takeover(cfg: TakeoverConfig, index: int) -> list[dict[str, Any]]:
 def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:
     """Write the takeover corpus and its manifest (last, so a cut-short run never looks complete); with
     several workers each loads its own driver."""
-    driver_name = _driver(cfg).name  # refused before the output folder is touched
+    driver = _driver(cfg)  # refused before the output folder is touched; it drives here with one worker
+    _WORKER_DRIVER[:] = [driver]
     prepare_output(cfg)
     begin = time.perf_counter()
-    entries: list[dict[str, Any]] = []
-    with tqdm(total=cfg.episodes, desc=f"takeovers ({driver_name})", unit="episode") as bar:
-        if cfg.workers == 1:
-            _WORKER_DRIVER[:] = [_driver(cfg)]
-            for index in range(cfg.episodes):
-                entries += _write_takeover(cfg, index)
-                bar.update()
-        else:
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(
-                cfg.workers, context, initializer=_start_worker, initargs=(cfg,)
-            ) as pool:
-                futures = [pool.submit(_write_takeover, cfg, index) for index in range(cfg.episodes)]
-                for future in as_completed(futures):
-                    entries += future.result()
-                    bar.update()
+    desc = f"takeovers ({driver.name})"
+    entries = write_episodes(cfg, _write_takeover, desc, initializer=_start_worker, initargs=(cfg,))
     settings = {name: getattr(cfg, name) for name in ("driver", *TAKEOVER_RANGES)}
     manifest = write_manifest(cfg, entries, time.perf_counter() - begin, {"takeover": settings})
     ended = sum(entry["takeover"]["drive_ended"] for entry in entries)

@@ -16,6 +16,7 @@ import multiprocessing
 import os
 import shutil
 import time
+from collections.abc import Callable
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -291,23 +292,38 @@ def _init_worker() -> None:
     cv2.setNumThreads(1)  # the workers already use every core
 
 
+def write_episodes(
+    cfg: WorldConfig,
+    write: Callable[[Any, int], list[dict[str, Any]]],
+    desc: str,
+    initializer: Callable[..., None] = _init_worker,
+    initargs: tuple = (),
+) -> list[dict[str, Any]]:
+    """`write(cfg, k)` for every episode k, here or in `cfg.workers` spawned processes (each started by
+    `initializer(*initargs)`); the manifest entries they return."""
+    entries: list[dict[str, Any]] = []
+    with tqdm(total=cfg.episodes, desc=desc, unit="episode") as bar:
+        if cfg.workers == 1:
+            for index in range(cfg.episodes):
+                entries += write(cfg, index)
+                bar.update()
+        else:
+            context = multiprocessing.get_context("spawn")
+            with ProcessPoolExecutor(
+                cfg.workers, context, initializer=initializer, initargs=initargs
+            ) as pool:
+                futures = [pool.submit(write, cfg, index) for index in range(cfg.episodes)]
+                for future in as_completed(futures):
+                    entries += future.result()
+                    bar.update()
+    return entries
+
+
 def generate(cfg: WorldConfig) -> dict[str, Any]:
     """Write the corpus and its manifest; returns the manifest."""
     prepare_output(cfg)
     start = time.perf_counter()
-    entries: list[dict[str, Any]] = []
-    with tqdm(total=cfg.episodes, desc=f"world ({cfg.format})", unit="episode") as bar:
-        if cfg.workers == 1:
-            for index in range(cfg.episodes):
-                entries += write_episode(cfg, index)
-                bar.update()
-        else:
-            context = multiprocessing.get_context("spawn")
-            with ProcessPoolExecutor(cfg.workers, context, initializer=_init_worker) as pool:
-                futures = [pool.submit(write_episode, cfg, index) for index in range(cfg.episodes)]
-                for future in as_completed(futures):
-                    entries += future.result()
-                    bar.update()
+    entries = write_episodes(cfg, write_episode, f"world ({cfg.format})")
     return write_manifest(cfg, entries, time.perf_counter() - start)
 
 
