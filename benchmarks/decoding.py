@@ -55,7 +55,7 @@ def forced_logits(policy, answers: list[list[int]]):
     step = {"k": 0}
 
     def logits(hidden: torch.Tensor) -> torch.Tensor:
-        out = policy.backbone.logits(hidden).float()
+        out = policy.model.backbone.logits(hidden).float()
         forced = torch.full_like(out, -1e9)
         for i, answer in enumerate(answers):
             forced[i, answer[min(step["k"], len(answer) - 1)]] = 0.0
@@ -95,31 +95,32 @@ def decode(policy, inputs, answers) -> float:
     """Seconds for one batched, KV-cached decoding of exactly the answers' tokens."""
     model_inputs = policy._model_inputs(inputs, QUESTION_PREFIX)
     start = time.perf_counter()
-    policy.decode_tokens(model_inputs, max(len(a) for a in answers), logits=forced_logits(policy, answers))
+    longest = max(len(a) for a in answers)
+    policy.model.decode_tokens(model_inputs, longest, logits=forced_logits(policy, answers))
     return time.perf_counter() - start
 
 
 def step_times(policy, inputs, steps: int) -> tuple[list[float], list[float]]:
     """Per-step seconds with the KV cache, and recomputing the whole prefix each step without it."""
     model_inputs = policy._model_inputs(inputs, QUESTION_PREFIX)
-    embeds = policy.input_embeddings(model_inputs)
+    embeds = policy.model.input_embeddings(model_inputs)
     mask = model_inputs["attention_mask"]
     position = (mask.cumsum(-1) - 1).clamp(min=0)
     cached, recomputed = [], []
     with torch.no_grad():
-        hidden, cache = policy.backbone.decode(embeds, mask, position, use_cache=True)
+        hidden, cache = policy.model.backbone.decode(embeds, mask, position, use_cache=True)
         step_embed = embeds[:, -1:]
         for k in range(steps):
             mask = torch.cat([mask, mask.new_ones(mask.shape[0], 1)], dim=1)
             start = time.perf_counter()
-            hidden, cache = policy.backbone.decode(
+            hidden, cache = policy.model.backbone.decode(
                 step_embed, mask, position[:, -1:] + k + 1, past_key_values=cache, use_cache=True
             )
             cached.append(time.perf_counter() - start)
             embeds = torch.cat([embeds, step_embed], dim=1)
             full_position = (mask.cumsum(-1) - 1).clamp(min=0)
             start = time.perf_counter()
-            policy.backbone.decode(embeds, mask, full_position, use_cache=False)
+            policy.model.backbone.decode(embeds, mask, full_position, use_cache=False)
             recomputed.append(time.perf_counter() - start)
     return cached, recomputed
 
@@ -131,7 +132,8 @@ def loop_step_seconds(policy, inputs, answer: list[int], allow_points: bool) -> 
     text head, and for a `<point>` the PointHead, the PointEncoder and its feedback."""
     model_inputs = policy._model_inputs(inputs, QUESTION_PREFIX)
     with timed_decode_calls(policy) as starts:
-        policy.decode_tokens(model_inputs, len(answer), allow_points, logits=forced_logits(policy, [answer]))
+        forced = forced_logits(policy, [answer])
+        policy.model.decode_tokens(model_inputs, len(answer), allow_points, logits=forced)
     return [end - start for start, end in zip(starts[1:], starts[2:], strict=False)]
 
 
@@ -139,10 +141,10 @@ def step_comparison(policy, pre, dataset, repeats: int) -> dict:
     """(g): per repeat, a forced T = 20 point answer then a forced plain-text answer of as many tokens,
     on the same prompt (so step k has the same cache length in both); ratios are per repeat."""
     inputs, _ = prompt_and_answers(pre, dataset, [10], STEP_POINTS)
-    ids = policy.token_ids
-    eos = policy.tokenizer.eos_token_id
+    ids = policy.model.token_ids
+    eos = policy.model.tokenizer.eos_token_id
     point_answer = [ids.start] + [ids.point] * STEP_POINTS + [ids.end, eos]
-    plain = policy.tokenizer.encode(" 1", add_special_tokens=False)[-1]
+    plain = policy.model.tokenizer.encode(" 1", add_special_tokens=False)[-1]
     text_answer = [plain] * (len(point_answer) - 1) + [eos]
     loop_step_seconds(policy, inputs, point_answer, True)  # warm-up
     loop_step_seconds(policy, inputs, text_answer, False)

@@ -32,17 +32,17 @@ class PartTimer:
 def timed_decode_calls(policy) -> Iterator[list[float]]:
     """The start time of every `decode` call the loop makes (prefill first, then one per cached step)."""
     starts: list[float] = []
-    decode = policy.backbone.decode
+    decode = policy.model.backbone.decode
 
     def timed(*args, **kwargs):
         starts.append(time.perf_counter())
         return decode(*args, **kwargs)
 
-    policy.backbone.decode = timed
+    policy.model.backbone.decode = timed
     try:
         yield starts
     finally:
-        del policy.backbone.decode
+        del policy.model.backbone.decode
 
 
 def spread(values: list[float]) -> dict[str, float]:

@@ -58,20 +58,20 @@ class ReplanLatencyConfig:
 
 def instrument(policy, horizon: int) -> PartTimer:
     """Time the parts of a re-plan, and force each answer to the well-formed one of length `horizon`."""
-    ids = policy.token_ids
-    answer = [ids.start] + [ids.point] * horizon + [ids.end, policy.tokenizer.eos_token_id]
-    decode_tokens = policy.decode_tokens
+    ids = policy.model.token_ids
+    answer = [ids.start] + [ids.point] * horizon + [ids.end, policy.model.tokenizer.eos_token_id]
+    decode_tokens = policy.model.decode_tokens
 
     def forced(inputs, max_new_tokens, allow_points=True, logits=None):
         answers = [answer] * inputs["input_ids"].shape[0]
         return decode_tokens(inputs, len(answer), allow_points, logits=forced_logits(policy, answers))
 
-    policy.decode_tokens = forced
+    policy.model.decode_tokens = forced
     timer = PartTimer()
     timer.wrap(policy, "_processed", "vision")
-    timer.wrap(policy.backbone, "frame_embeds", "vision")
+    timer.wrap(policy.model.backbone, "frame_embeds", "vision")
     timer.wrap(
-        policy.backbone,
+        policy.model.backbone,
         "decode",
         "prefill",
         when=lambda *a, past_key_values=None, **k: past_key_values is None,

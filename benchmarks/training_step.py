@@ -28,16 +28,16 @@ from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_datase
 def plain_step(policy, inputs) -> None:
     """Backbone forward + backward with CE only: token embeddings, video merged, no point modules."""
     ids = inputs["input_ids"]
-    embeds = policy.backbone.embed(ids)
-    video = policy.backbone.video_embeds(inputs["pixel_values_videos"]).to(embeds.dtype)
+    embeds = policy.model.backbone.embed(ids)
+    video = policy.model.backbone.video_embeds(inputs["pixel_values_videos"]).to(embeds.dtype)
     embeds = embeds.masked_scatter(
-        (ids == policy.backbone.video_token_id)[..., None], video.reshape(-1, video.shape[-1])
+        (ids == policy.model.backbone.video_token_id)[..., None], video.reshape(-1, video.shape[-1])
     )
     mask = inputs["attention_mask"]
-    hidden, _ = policy.backbone.decode(embeds, mask, (mask.cumsum(-1) - 1).clamp(min=0))
+    hidden, _ = policy.model.backbone.decode(embeds, mask, (mask.cumsum(-1) - 1).clamp(min=0))
     labels = inputs["labels"][:, 1:]
     keep = labels != IGNORE_INDEX
-    loss = F.cross_entropy(policy.backbone.logits(hidden[:, :-1][keep]).float(), labels[keep])
+    loss = F.cross_entropy(policy.model.backbone.logits(hidden[:, :-1][keep]).float(), labels[keep])
     loss.backward()
 
 

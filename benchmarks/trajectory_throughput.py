@@ -60,7 +60,7 @@ def timed_prediction(predictor: PolicyPredictor, batch: dict, horizon: int) -> d
     timer = PartTimer()
     timer.wrap(policy, "_processed", "vision")
     timer.wrap(
-        policy.backbone,
+        policy.model.backbone,
         "decode",
         "prefill",
         when=lambda *a, past_key_values=None, **k: past_key_values is None,
@@ -70,7 +70,7 @@ def timed_prediction(predictor: PolicyPredictor, batch: dict, horizon: int) -> d
         prediction = policy.predict_trajectory(inputs)
         total = time.perf_counter() - start
     finally:
-        del policy._processed, policy.backbone.decode
+        del policy._processed, policy.model.backbone.decode
     vision, prefill = timer.seconds["vision"], timer.seconds["prefill"]
     return {
         "total_s": total,

@@ -21,8 +21,8 @@ from .tokenization import POINT_TOKEN, TrajectoryTokenIds
 
 
 class TrajectoryNetwork(Protocol):
-    """What a mode needs of the model to read its answer back: generation, the last hidden states and the
-    point modules (the policy provides it; the modes never see the rest of it)."""
+    """What a mode needs of the network to read its answer back: generation, the last hidden states and the
+    point modules (`AutoTracesNetwork` provides it; the modes never see the rest of it)."""
 
     tokenizer: PreTrainedTokenizerBase
     token_ids: TrajectoryTokenIds
@@ -103,7 +103,7 @@ class TrajectoryMode:
         raise NotImplementedError
 
     def predict(
-        self, policy: TrajectoryNetwork, inputs: dict[str, Tensor], horizons: Tensor
+        self, network: TrajectoryNetwork, inputs: dict[str, Tensor], horizons: Tensor
     ) -> TrajectoryPrediction:
         """Greedy waypoints (B, max(horizons), 2) and execution flags for encoded questions."""
         raise NotImplementedError
@@ -136,13 +136,13 @@ class PointMode(TrajectoryMode):
     def max_new_tokens(self, max_horizon: int) -> int:
         return max_horizon + 4
 
-    def predict(self, policy, inputs, horizons):
-        result = policy.decode_tokens(inputs, policy.max_new_tokens, allow_points=True)
-        eos = policy.tokenizer.eos_token_id
+    def predict(self, network, inputs, horizons):
+        result = network.decode_tokens(inputs, network.max_new_tokens, allow_points=True)
+        eos = network.tokenizer.eos_token_id
         points, executed = [], []
         for tokens, decoded, horizon in zip(result.tokens, result.points, horizons.tolist(), strict=True):
             points.append(hold_last(decoded, horizon))
-            executed.append(point_answer_executed(tokens, horizon, policy.token_ids, eos))
+            executed.append(point_answer_executed(tokens, horizon, network.token_ids, eos))
         return _padded_prediction(points, executed, horizons, result)
 
 
@@ -164,9 +164,9 @@ class TextMode(TrajectoryMode):
     def max_new_tokens(self, max_horizon: int) -> int:
         return 16 * max_horizon + 8
 
-    def predict(self, policy, inputs, horizons):
-        result = policy.decode_tokens(inputs, policy.max_new_tokens, allow_points=False)
-        texts = [policy.tokenizer.decode(t, skip_special_tokens=True) for t in result.tokens]
+    def predict(self, network, inputs, horizons):
+        result = network.decode_tokens(inputs, network.max_new_tokens, allow_points=False)
+        texts = [network.tokenizer.decode(t, skip_special_tokens=True) for t in result.tokens]
         points, executed = [], []
         for text, stopped, horizon in zip(texts, result.stopped, horizons.tolist(), strict=True):
             sample, well_formed = parse_trajectory(text, horizon)
@@ -198,11 +198,11 @@ class FixedMode(TrajectoryMode):
     def max_new_tokens(self, max_horizon: int) -> int:
         return 0
 
-    def predict(self, policy, inputs, horizons):
-        hidden = policy.hidden_states(inputs)
-        placeholders = (inputs["input_ids"] == policy.token_ids.point) & ~inputs["point_input_mask"]
-        outputs = policy.point_head(hidden[placeholders]).reshape(hidden.shape[0], -1, 2)
-        points = policy.point_coordinates.cumulative_to_metres(outputs).cpu()
+    def predict(self, network, inputs, horizons):
+        hidden = network.hidden_states(inputs)
+        placeholders = (inputs["input_ids"] == network.token_ids.point) & ~inputs["point_input_mask"]
+        outputs = network.point_head(hidden[placeholders]).reshape(hidden.shape[0], -1, 2)
+        points = network.point_coordinates.cumulative_to_metres(outputs).cpu()
         # The answer always holds max_horizon points: it has exactly T (IEAcc) only when T is that long.
         executed = horizons == points.shape[1]
         # Nothing is generated: TPR is 0, as for every method that writes no tokens.

@@ -238,7 +238,7 @@ def test_smollm2_sees_through_its_world_pretrained_tower(smollm2, monkeypatch, s
     from .policy_helpers import build
 
     policy, *_ = build(sample_dataset_root, backbone="smollm2", lora_r=2, lora_alpha=2)
-    vision = {id(p) for module in policy.backbone.vision_modules for p in module.parameters()}
+    vision = {id(p) for module in policy.model.backbone.vision_modules for p in module.parameters()}
     assert all(not p.requires_grad for p in policy.parameters() if id(p) in vision)
     saved = policy._weights_to_save()
     tower = [k for k in saved if ".vision_tower." in k]

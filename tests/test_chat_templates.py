@@ -49,7 +49,7 @@ def test_a_chatml_backbone_trains_and_generates(onevision, sample_dataset_root):
     assert torch.isfinite(loss)
     batch = pre(inference_batch(dataset, [5, 9], [3, 3]))
     ids = batch[QUESTION_PREFIX + "input_ids"]
-    im_end = policy.tokenizer.convert_tokens_to_ids("<|im_end|>")
+    im_end = policy.model.tokenizer.convert_tokens_to_ids("<|im_end|>")
     assert (ids == im_end).sum(1).tolist() == [1, 1]  # the user turn is closed; the assistant's is open
     policy.eval()
     prediction = policy.predict_trajectory(batch)

@@ -11,11 +11,11 @@ from .policy_helpers import build, inference_batch, tiny_config
 def _prompt_hidden(policy, pre, dataset) -> torch.Tensor:
     """Last-layer states of a prefill on a real prompt (what every option must keep close)."""
     inputs = policy._model_inputs(pre(inference_batch(dataset, [3, 9], [5, 5])), QUESTION_PREFIX)
-    embeds = policy.input_embeddings(inputs)
+    embeds = policy.model.input_embeddings(inputs)
     mask = inputs["attention_mask"]
     position = (mask.cumsum(-1) - 1).clamp(min=0)
     with torch.no_grad():
-        hidden, _ = policy.backbone.decode(embeds, mask, position)
+        hidden, _ = policy.model.backbone.decode(embeds, mask, position)
     return hidden.float()
 
 
@@ -38,7 +38,7 @@ def test_a_lossy_option_stays_close_and_refuses_training_and_saving(
     policy, pre, _, dataset = build(sample_dataset_root, **option)
     policy.load_state_dict(weights)
     policy.eval()
-    layers = policy.backbone.language_model.layers
+    layers = policy.model.backbone.language_model.layers
     if "inference_dtype" in option:
         assert next(layers.parameters()).dtype == torch.bfloat16
     else:
@@ -64,7 +64,8 @@ def test_a_compiled_decode_step_predicts_what_the_eager_one_does(sample_dataset_
     for policy in (eager, compiled):
         policy.load_state_dict(weights)
         policy.eval()
-    assert compiled.backbone.cached_step_model is not None and eager.backbone.cached_step_model is None
+    assert compiled.model.backbone.cached_step_model is not None
+    assert eager.model.backbone.cached_step_model is None
     batch = pre(inference_batch(dataset, [3, 9], [6, 6]))
     expected, got = eager.predict_trajectory(batch), compiled.predict_trajectory(batch)
     assert got.num_tokens.tolist() == expected.num_tokens.tolist()

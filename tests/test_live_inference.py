@@ -104,13 +104,13 @@ def test_episode_fed_frame_by_frame_matches_the_dataset_sample(trained, sample_d
 def test_a_live_loop_runs_the_vision_tower_once_per_frame(trained, monkeypatch):
     policy, pre, dataset = trained
     embedded = []
-    frame_embeds = policy.backbone.frame_embeds
+    frame_embeds = policy.model.backbone.frame_embeds
 
     def counted(pixels):
         embedded.append(pixels.shape[1])
         return frame_embeds(pixels)
 
-    monkeypatch.setattr(policy.backbone, "frame_embeds", counted)
+    monkeypatch.setattr(policy.model.backbone, "frame_embeds", counted)
     policy.reset()
     steps = 2 * policy.config.video_frames
     for index in range(steps):  # re-plans at every step, each on a clip of video_frames frames

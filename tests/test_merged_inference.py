@@ -14,18 +14,18 @@ def trained_setup(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root)
     torch.manual_seed(0)
     with torch.no_grad():
-        for param in policy.vlm.parameters():
+        for param in policy.model.vlm.parameters():
             if param.requires_grad:
                 param.add_(torch.randn_like(param) * 0.05)
     return policy, pre, dataset
 
 
 def _base_weights(policy) -> dict[str, torch.Tensor]:
-    return {k: v.clone() for k, v in policy.vlm.state_dict().items() if "base_layer" in k}
+    return {k: v.clone() for k, v in policy.model.vlm.state_dict().items() if "base_layer" in k}
 
 
 def _merged(policy) -> list[bool]:
-    return [m.merged for m in policy.vlm.modules() if isinstance(m, BaseTunerLayer)]
+    return [m.merged for m in policy.model.vlm.modules() if isinstance(m, BaseTunerLayer)]
 
 
 @pytest.mark.slow
@@ -56,7 +56,7 @@ def test_eval_folds_the_adapters_and_predicts_what_the_unmerged_model_does(train
 def test_a_checkpoint_saved_in_eval_mode_holds_the_unmerged_weights(trained_setup, tmp_path, monkeypatch):
     policy, _, _ = trained_setup
     # As for a backbone that cannot be rebuilt from its name: the base weights are saved too.
-    monkeypatch.setattr(policy.backbone, "weights_reproducible", False)
+    monkeypatch.setattr(policy.model.backbone, "weights_reproducible", False)
     policy.train()
     policy.save_pretrained(tmp_path / "train")
     policy.eval()

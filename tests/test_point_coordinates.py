@@ -37,14 +37,15 @@ def test_increments_are_relative_to_the_previous_waypoint_of_the_same_sample():
 def test_each_parameterisation_trains_predicts_and_reloads(sample_dataset_root, tmp_path, mode):
     policy, pre, _, dataset = build(sample_dataset_root, point_coordinates=mode)
     if mode == "normalized":
-        assert not torch.equal(policy.point_coordinates.scale, torch.ones(2))  # from the dataset's stats
+        # From the dataset's stats.
+        assert not torch.equal(policy.model.point_coordinates.scale, torch.ones(2))
     loss, info = policy.forward(pre(raw_batch(dataset, [3, 9])))
     loss.backward()
-    assert info["point_loss"] > 0 and policy.point_head.mlp[2].weight.grad is not None
+    assert info["point_loss"] > 0 and policy.model.point_head.mlp[2].weight.grad is not None
     policy.eval()
     batch = pre(inference_batch(dataset, [4, 12], [3, 3]))
     before = policy.predict_trajectory(batch).waypoints
     policy.save_pretrained(tmp_path)
     reloaded = AutoTracesPolicy.from_pretrained(tmp_path)
-    assert torch.equal(reloaded.point_coordinates.scale, policy.point_coordinates.scale)
+    assert torch.equal(reloaded.model.point_coordinates.scale, policy.model.point_coordinates.scale)
     assert torch.allclose(reloaded.predict_trajectory(batch).waypoints, before, atol=1e-6)

@@ -12,7 +12,7 @@ def test_coordinates_only_encoder_learns_every_trained_horizon(sample_dataset_ro
     policy, pre, _, dataset = build(
         sample_dataset_root, point_time_encoding=False, train_horizon_range=(2, 4), lora_r=16, lora_alpha=16
     )
-    assert policy.point_encoder.time_encoding is None
+    assert policy.model.point_encoder.time_encoding is None
     indices = [2, 9, 15, 30]
     optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=1e-3)
     raw = raw_batch(dataset, indices)

@@ -30,18 +30,18 @@ def _overfit(policy, pre, dataset, indices, steps=60, lr=3e-3):
 
 def test_trajectory_tokens_are_in_tokenizer_and_embeddings(point_setup):
     policy, *_ = point_setup
-    ids = [policy.tokenizer.convert_tokens_to_ids(t) for t in TRAJECTORY_TOKENS]
-    assert len(set(ids)) == 3 and policy.tokenizer.unk_token_id not in ids
-    rows = policy.backbone.model.get_input_embeddings().weight.shape[0]
-    assert max(ids) < rows == len(policy.tokenizer)
+    ids = [policy.model.tokenizer.convert_tokens_to_ids(t) for t in TRAJECTORY_TOKENS]
+    assert len(set(ids)) == 3 and policy.model.tokenizer.unk_token_id not in ids
+    rows = policy.model.backbone.model.get_input_embeddings().weight.shape[0]
+    assert max(ids) < rows == len(policy.model.tokenizer)
 
 
 def test_only_lora_heads_and_new_rows_train(point_setup):
     policy, *_ = point_setup
     trainable = [n for n, p in policy.named_parameters() if p.requires_grad]
     assert any("lora_A" in n for n in trainable)
-    assert any(n.startswith("point_encoder") for n in trainable)
-    assert any(n.startswith("point_head") for n in trainable)
+    assert any(n.startswith("model.point_encoder") for n in trainable)
+    assert any(n.startswith("model.point_head") for n in trainable)
     assert not any("lora" in n and "vision_tower" in n for n in trainable), (
         "LoRA must stay off the vision tower"
     )
@@ -62,7 +62,7 @@ def test_optimizer_groups_cover_each_trainable_parameter_once(sample_dataset_roo
     assert sorted(grouped) == sorted(trainable)
     names = {id(p): n for n, p in policy.named_parameters()}
     rate = {names[id(p)]: g["lr"] for g in groups for p in g["params"]}
-    assert rate["point_head.mlp.2.weight"] == pytest.approx(3e-3)
+    assert rate["model.point_head.mlp.2.weight"] == pytest.approx(3e-3)
     assert all(v == pytest.approx(1e-2) for n, v in rate.items() if "lm_head" in n or "trainable_tokens" in n)
     assert all(v == pytest.approx(1e-3) for n, v in rate.items() if "lora_A" in n)
 
@@ -78,7 +78,7 @@ def test_forward_returns_loss_components_as_floats(point_setup):
     assert info["point_loss"] > 0 and info["text_loss"] > 0
     loss.backward()
     grads = {n: p.grad for n, p in policy.named_parameters() if p.requires_grad}
-    assert grads["point_head.mlp.2.weight"] is not None
+    assert grads["model.point_head.mlp.2.weight"] is not None
     assert all(p.grad is None for p in policy.parameters() if not p.requires_grad)
     policy.zero_grad()
 
@@ -111,7 +111,7 @@ def test_fed_points_carry_step_and_countdown(point_setup):
     assert answer[:, 0].tolist() == list(range(1, horizon + 1))
     assert answer[:, 1].tolist() == list(range(horizon - 1, -1, -1)) and known[history + 1 :].all()
     with pytest.raises(ValueError, match="timing"):
-        policy.point_encoder(torch.zeros(1, 2))
+        policy.model.point_encoder(torch.zeros(1, 2))
 
 
 def test_padded_actions_never_become_targets(point_setup):
@@ -157,7 +157,7 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
             ]
         )
         gen_point_positions = [
-            mask.sum().item() + k for k, t in enumerate(tokens) if t == policy.token_ids.point
+            mask.sum().item() + k for k, t in enumerate(tokens) if t == policy.model.token_ids.point
         ]
         for k, (position, value) in enumerate(zip(gen_point_positions, points, strict=True), start=1):
             values[position] = value
@@ -175,14 +175,14 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
             "pixel_values_videos": policy._pixel_values(batch["observation.images.front"][i : i + 1]),
         }
         with torch.no_grad():
-            hidden = policy.hidden_states(inputs)[0]
-            logits = policy.backbone.logits(hidden)
+            hidden = policy.model.hidden_states(inputs)[0]
+            logits = policy.model.backbone.logits(hidden)
         prompt_length = int(mask.sum())
         # Every generated token is the argmax of the teacher-forced logits one position earlier.
         predicted = logits[prompt_length - 1 : prompt_length - 1 + len(tokens)].argmax(-1)
         assert predicted.tolist() == tokens
         for position, value in zip(gen_point_positions, points, strict=True):
-            decoded = policy.point_head(hidden[position - 1])
+            decoded = policy.model.point_head(hidden[position - 1])
             assert (decoded - value).abs().max() <= 1e-5
             checked_points += 1
     assert checked_points >= 4, "the overfitted model should emit points"
@@ -191,7 +191,7 @@ def test_generation_equals_teacher_forcing(sample_dataset_root):
 def _last_tokens(policy, batch):
     """Re-run the generation loop to get raw tokens and points (the policy keeps only the result)."""
     inputs = policy._model_inputs(batch, "autotraces.question.")
-    result = policy.decode_tokens(inputs, policy.max_new_tokens)
+    result = policy.model.decode_tokens(inputs, policy.model.max_new_tokens)
     return list(zip(result.tokens, result.points, strict=True))
 
 
@@ -310,7 +310,7 @@ def test_every_trainable_parameter_gets_a_gradient(sample_dataset_root, stage, m
     loss.backward()
     missing = [name for name, p in policy.named_parameters() if p.requires_grad and p.grad is None]
     assert not missing, missing[:5]
-    assert any(p.requires_grad for p in policy.backbone.vision_parameters)  # the tiny tower trains
+    assert any(p.requires_grad for p in policy.model.backbone.vision_parameters)  # the tiny tower trains
 
 
 def _cot_row(text):
@@ -325,7 +325,7 @@ def test_stage1_learns_the_rationale_only(sample_dataset_root):
     raw["language_persistent"] = [[], []]
     batch = pre(raw)
     labels = batch["autotraces.rationale.labels"][0]
-    learned = policy.tokenizer.decode(labels[labels != -100], skip_special_tokens=True)
+    learned = policy.model.tokenizer.decode(labels[labels != -100], skip_special_tokens=True)
     assert learned.strip() == RATIONALE
     policy.train()
     loss, info = policy.forward(batch)

@@ -51,8 +51,8 @@ def test_the_tokenizer_is_a_metaspace_one(sentencepiece_backbone):
 def test_point_answers_keep_the_exact_layout(sentencepiece_backbone, sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, backbone=sentencepiece_backbone)
     batch = pre(raw_batch(dataset, [3, 9]))
-    ids = policy.token_ids
-    eos = policy.tokenizer.eos_token_id
+    ids = policy.model.token_ids
+    eos = policy.model.tokenizer.eos_token_id
     labels_and_horizons = zip(
         batch[TRAJECTORY_PREFIX + "labels"], batch[TRAJECTORY_PREFIX + "horizon"], strict=True
     )
@@ -67,11 +67,11 @@ def test_point_answers_keep_the_exact_layout(sentencepiece_backbone, sample_data
     steps = iter(well_formed)
 
     def forced(hidden: torch.Tensor) -> torch.Tensor:
-        out = torch.full((hidden.shape[0], len(policy.tokenizer)), -1e9)
+        out = torch.full((hidden.shape[0], len(policy.model.tokenizer)), -1e9)
         out[:, next(steps)] = 0.0
         return out
 
-    generated = policy.decode_tokens(question, len(well_formed), logits=forced)
+    generated = policy.model.decode_tokens(question, len(well_formed), logits=forced)
     assert generated.tokens == [well_formed, well_formed] and generated.stopped == [True, True]
     assert all(len(points) == 4 for points in generated.points)
 

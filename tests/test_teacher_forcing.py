@@ -5,6 +5,7 @@ import pytest
 import torch
 
 from lerobot_autotraces.geometry import compose_actions
+from lerobot_autotraces.training_perturbations import drop_camera, perturb_fed_points
 
 from .policy_helpers import build, inference_batch, raw_batch
 
@@ -37,7 +38,7 @@ def _predict(policy, pre, batch) -> torch.Tensor:
 def test_noise_reaches_only_the_fed_answer_points_and_dropout_only_the_history(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, fed_point_noise_m=0.5, history_dropout=1.0)
     inputs = policy._model_inputs(pre(raw_batch(dataset, INDICES)))
-    perturbed = policy._perturbed_fed_points(inputs)
+    perturbed = perturb_fed_points(inputs, policy.config.fed_point_noise_m, policy.config.history_dropout)
     known = inputs["point_times_known"]
     fed = inputs["point_input_mask"]
     answer = fed & known[..., 1]
@@ -55,13 +56,12 @@ def test_camera_dropout_feeds_every_frame_as_its_mean_colour(sample_dataset_root
     batch = pre(raw_batch(dataset, INDICES))
     key = policy.config.video_key
     policy.train()
-    withheld = policy._with_camera_dropout(batch)[key]
+    withheld = drop_camera(batch, key, policy.config.camera_dropout)[key]
     assert withheld.shape == batch[key].shape and not torch.equal(withheld, batch[key])
     colours = withheld.flatten(-2)
     assert torch.equal(colours, colours[..., :1].expand_as(colours))  # one colour per frame and channel
     torch.testing.assert_close(colours[..., 0], batch[key].mean(dim=(-2, -1)))
-    policy.config.camera_dropout = 0.0
-    assert policy._with_camera_dropout(batch) is batch
+    assert drop_camera(batch, key, 0.0) is batch
 
 
 @pytest.mark.slow
@@ -104,13 +104,14 @@ def test_frozen_frame_features_are_computed_once_and_equal_recomputing(sample_da
     fresh.eval()
     batch = pre(inference_batch(dataset, INDICES, [HORIZON] * len(INDICES)))
     first = cached.predict_trajectory(dict(batch)).waypoints
-    misses = cached._frame_cache.misses
+    misses = cached.model.frame_cache.misses
     again = cached.predict_trajectory(dict(batch)).waypoints
-    assert cached._frame_cache.misses == misses and cached._frame_cache.hits >= misses  # nothing recomputed
+    cache = cached.model.frame_cache
+    assert cache.misses == misses and cache.hits >= misses  # nothing recomputed
     assert torch.allclose(first, again) and torch.allclose(
         first, fresh.predict_trajectory(dict(batch)).waypoints, atol=1e-5
     )
     trained, *_ = build(sample_dataset_root, freeze_vision=False)
     trained.eval()
     trained.predict_trajectory(dict(batch))
-    assert len(trained._frame_cache) == 0  # a vision path that trains is never cached
+    assert len(trained.model.frame_cache) == 0  # a vision path that trains is never cached

@@ -239,7 +239,7 @@ def test_nan_target_names_the_action_but_padding_is_ignored(tiny_setup):
 def test_non_finite_loss_stops_before_the_step_and_no_checkpoint_is_written(sample_dataset_root, tmp_path):
     policy, pre, _, dataset = build(sample_dataset_root)
     with torch.no_grad():
-        policy.point_head.mlp[0].weight[0, 0] = float("inf")
+        policy.model.point_head.mlp[0].weight[0, 0] = float("inf")
     with pytest.raises(FloatingPointError, match="loss is non-finite"):
         policy.forward(pre(raw_batch(dataset, [3, 5])))
     with pytest.raises(FloatingPointError, match="hold NaN or inf"):
