@@ -19,12 +19,12 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
+from lerobot_autotraces.ceilings.ceiling_fit import CeilingFitConfig, fit_state_mlp, future_pairs
+from lerobot_autotraces.ceilings.privileged_ceiling import privileged_features
+from lerobot_autotraces.ceilings.privileged_perception import PERCEPTION_WIDTH
 from lerobot_autotraces.cli import command
-from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, fit_state_mlp, future_pairs
 from lerobot_autotraces.eval.configuration_eval import DatasetRef
-from lerobot_autotraces.eval.privileged_ceiling import privileged_features
-from lerobot_autotraces.eval.privileged_perception import PERCEPTION_WIDTH
-from lerobot_autotraces.eval.synthetic_data import SyntheticDataSpec, prepare_synthetic_data
+from lerobot_autotraces.world.synthetic_data import SyntheticDataSpec, prepare_synthetic_data
 
 
 def _inputs(ref: DatasetRef, horizon: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,8 +21,8 @@ import cv2
 import numpy as np
 
 from lerobot_autotraces.cli import command
-from lerobot_autotraces.sample_data import arc_path
 from lerobot_autotraces.world.raw_writers import write_scand_bag
+from lerobot_autotraces.world.sample_data import arc_path
 
 
 @dataclass

@@ -30,9 +30,7 @@ import numpy as np
 from recovery_ceilings import ValidationDrive, drive, episode_success
 from tqdm import tqdm
 
-from lerobot_autotraces.cli import command
-from lerobot_autotraces.envs import AutoTracesSocialNavEnv, SocialNavEnv
-from lerobot_autotraces.eval.ceiling_fit import (
+from lerobot_autotraces.ceilings.ceiling_fit import (
     CeilingFitConfig,
     SavedCeiling,
     fit_state_mlp,
@@ -41,17 +39,19 @@ from lerobot_autotraces.eval.ceiling_fit import (
     load_ceiling,
     save_ceiling,
 )
+from lerobot_autotraces.ceilings.privileged_ceiling import privileged_pairs
+from lerobot_autotraces.ceilings.privileged_perception import PERCEPTION_WIDTH, env_perception
+from lerobot_autotraces.cli import command
+from lerobot_autotraces.envs import AutoTracesSocialNavEnv, SocialNavEnv
 from lerobot_autotraces.eval.closed_loop import task_list
 from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver
 from lerobot_autotraces.eval.configuration_eval import DatasetRef
 from lerobot_autotraces.eval.metrics import paired_difference
-from lerobot_autotraces.eval.privileged_ceiling import privileged_pairs
-from lerobot_autotraces.eval.privileged_perception import PERCEPTION_WIDTH, env_perception
-from lerobot_autotraces.eval.synthetic_data import convert_world
-from lerobot_autotraces.eval.takeover_recordings import TakeoverConfig, record_takeovers
-from lerobot_autotraces.jsonl_log import write_atomic
+from lerobot_autotraces.utils.jsonl_log import write_atomic
 from lerobot_autotraces.world.export import MANIFEST
 from lerobot_autotraces.world.scenes import corpus_scene_seed
+from lerobot_autotraces.world.synthetic_data import convert_world
+from lerobot_autotraces.world.takeover_recordings import TakeoverConfig, record_takeovers
 
 KINDS = ("state", "privileged")
 LABELS = ("states", "takeover")

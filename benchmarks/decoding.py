@@ -27,11 +27,11 @@ from lerobot.utils.collate import lerobot_collate_fn
 from loop_timing import spread, timed_decode_calls
 
 from lerobot_autotraces import AutoTracesConfig
-from lerobot_autotraces.batch_keys import QUESTION_PREFIX
 from lerobot_autotraces.cli import command
 from lerobot_autotraces.geometry import compose_actions
 from lerobot_autotraces.processor_autotraces import AutoTracesPromptStep
-from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.prompting.batch_keys import QUESTION_PREFIX
+from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
 
 HORIZONS = (5, 10, 15, 20)
 # Points of the step comparison's answer: steps 1 and STEP_POINTS are compared for flatness.

@@ -20,15 +20,15 @@ from pathlib import Path
 
 import numpy as np
 
+from lerobot_autotraces.ceilings.ceiling_fit import CeilingFitConfig, is_ceiling, load_ceiling, save_ceiling
+from lerobot_autotraces.ceilings.privileged_ceiling import fit_privileged_ceiling
+from lerobot_autotraces.ceilings.state_ceiling import fit_ceiling
 from lerobot_autotraces.cli import command
-from lerobot_autotraces.eval.ceiling_fit import CeilingFitConfig, is_ceiling, load_ceiling, save_ceiling
 from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, evaluate_closed_loop_tasks, task_list
 from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
 from lerobot_autotraces.eval.metrics import paired_difference
-from lerobot_autotraces.eval.privileged_ceiling import fit_privileged_ceiling
-from lerobot_autotraces.eval.state_ceiling import fit_ceiling
-from lerobot_autotraces.eval.synthetic_data import convert_world, record_world
 from lerobot_autotraces.world.recovery import RecoverySettings
+from lerobot_autotraces.world.synthetic_data import convert_world, record_world
 
 WORLDS = ("plain", "recovery")
 CEILINGS = {"state": fit_ceiling, "privileged": fit_privileged_ceiling}

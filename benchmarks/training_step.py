@@ -21,8 +21,8 @@ from decoding import build  # noqa: E402  (same folder)
 from lerobot.utils.collate import lerobot_collate_fn
 
 from lerobot_autotraces.cli import command
-from lerobot_autotraces.prompt import IGNORE_INDEX
-from lerobot_autotraces.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.prompting.prompt import IGNORE_INDEX
+from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
 
 
 def plain_step(policy, inputs) -> None:

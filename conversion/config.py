@@ -9,7 +9,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from lerobot_autotraces.setting_ranges import Range, check_fields, parse_image_size
+from lerobot_autotraces.utils.setting_ranges import Range, check_fields, parse_image_size
 
 from .errors import ConversionError
 from .resample import SamplingSettings

@@ -4,7 +4,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from lerobot_autotraces.jsonl_log import write_atomic
+from lerobot_autotraces.utils.jsonl_log import write_atomic
 
 from .splits import SPLITS
 

@@ -8,10 +8,10 @@ from lerobot.configs.policies import PreTrainedConfig
 from lerobot.configs.types import FeatureType, NormalizationMode
 
 from .dataset_contract import ACTION_KEY, IMAGE_KEY, NAVIGATION_METADATA, STATE_KEY, read_navigation_metadata
-from .optim import AutoTracesAdamWConfig, CosineWithWarmupRatioSchedulerConfig
-from .point_coordinates import POINT_COORDINATES
-from .setting_ranges import Range, check_fields
-from .trajectory_modes import trajectory_mode
+from .model.optim import AutoTracesAdamWConfig, CosineWithWarmupRatioSchedulerConfig
+from .model.point_coordinates import POINT_COORDINATES
+from .prompting.trajectory_modes import trajectory_mode
+from .utils.setting_ranges import Range, check_fields
 
 logger = logging.getLogger(__name__)
 

@@ -17,10 +17,10 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .cli import command
-from .eval.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
-from .eval.claims import ClaimSpec
-from .eval.closed_loop_suite import ClosedLoopSpec
-from .eval.synthetic_data import SyntheticDataSpec
+from .suites.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
+from .suites.claims import ClaimSpec
+from .suites.closed_loop_suite import ClosedLoopSpec
+from .world.synthetic_data import SyntheticDataSpec
 
 logger = logging.getLogger(__name__)
 

@@ -15,20 +15,13 @@ from lerobot.policies.pretrained import PreTrainedPolicy
 from safetensors.torch import save_file
 from torch import Tensor, nn
 
-from .batch_keys import (
-    INDEX_KEY,
-    QUESTION_PREFIX,
-    RATIONALE_PREFIX,
-    RATIONALE_QUESTION_PREFIX,
-    RATIONALE_SOURCE_KEY,
-    TRAJECTORY_PREFIX,
-)
-from .checkpoint_files import (
+from .checkpoints.checkpoint_files import (
     checkpoint_file,
     load_weights,
     read_checkpoint_config,
     refuse_checkpoint_remote_code,
 )
+from .checkpoints.model_card import autotraces_model_card
 from .configuration_autotraces import (
     MODULE_SETTINGS,
     SETTING_RANGES,
@@ -36,14 +29,21 @@ from .configuration_autotraces import (
     apply_dataset_metadata,
 )
 from .dataset_contract import STATE_KEY
-from .frame_buffer import FrameBuffer
-from .generation import TrajectoryPrediction
 from .geometry import waypoints_to_actions
-from .model_card import autotraces_model_card
-from .network import AutoTracesNetwork
-from .prompt_settings import check_prompt_settings
-from .setting_ranges import check_ranges
-from .training_perturbations import drop_camera, perturb_fed_points
+from .model.frame_buffer import FrameBuffer
+from .model.generation import TrajectoryPrediction
+from .model.network import AutoTracesNetwork
+from .model.training_perturbations import drop_camera, perturb_fed_points
+from .prompting.batch_keys import (
+    INDEX_KEY,
+    QUESTION_PREFIX,
+    RATIONALE_PREFIX,
+    RATIONALE_QUESTION_PREFIX,
+    RATIONALE_SOURCE_KEY,
+    TRAJECTORY_PREFIX,
+)
+from .prompting.prompt_settings import check_prompt_settings
+from .utils.setting_ranges import check_ranges
 
 logger = logging.getLogger(__name__)
 

@@ -20,7 +20,11 @@ from lerobot.processor import (
 from torch import Tensor
 
 from .backbones import load_processor
-from .batch_keys import (
+from .configuration_autotraces import AutoTracesConfig
+from .dataset_contract import ACTION_KEY, STATE_KEY
+from .geometry import compose_actions, split_state
+from .model.tokenization import add_trajectory_tokens
+from .prompting.batch_keys import (
     HORIZON_KEY,
     INDEX_KEY,
     PROMPT_SETTINGS_KEY,
@@ -31,16 +35,12 @@ from .batch_keys import (
     RATIONALE_SOURCE_KEY,
     TRAJECTORY_PREFIX,
 )
-from .chat_format import video_chat_template
-from .configuration_autotraces import AutoTracesConfig
-from .dataset_contract import ACTION_KEY, STATE_KEY
-from .finite_inputs import check_finite
-from .geometry import compose_actions, split_state
-from .prompt import PromptBuilder
-from .prompt_settings import PromptSettings
-from .rationale import batch_rationales, load_rationale_table
-from .tokenization import add_trajectory_tokens
-from .trajectory_modes import trajectory_mode
+from .prompting.chat_format import video_chat_template
+from .prompting.prompt import PromptBuilder
+from .prompting.prompt_settings import PromptSettings
+from .prompting.rationale import batch_rationales, load_rationale_table
+from .prompting.trajectory_modes import trajectory_mode
+from .utils.finite_inputs import check_finite
 
 logger = logging.getLogger(__name__)
 

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import pytest
 
-from .policy_helpers import build
+from tests.fixtures import build
 
 BENCHMARKS = Path(__file__).resolve().parents[1] / "benchmarks"
 

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from .lerobot_cli import run_cli
+from tests.fixtures import run_cli
 
 SCRIPTS = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())["project"]["scripts"]
 

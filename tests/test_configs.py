@@ -7,7 +7,7 @@ import pytest
 from lerobot.configs.train import TrainPipelineConfig
 
 import lerobot_policy_autotraces  # noqa: F401  (registers the policy type)
-from lerobot_autotraces.eval.closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec
+from lerobot_autotraces.suites.closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec
 
 CONFIGS = sorted((Path(__file__).parents[1] / "configs" / "train").glob("*.json"))
 # The paper's rates for the 7B recipes; the CPU stage 2 uses the demo's short-budget rate.
@@ -32,8 +32,8 @@ SUITES = sorted((Path(__file__).parents[1] / "configs" / "benchmark").glob("*.ya
 
 @pytest.mark.parametrize("path", SUITES, ids=[p.name for p in SUITES])
 def test_benchmark_suite_parses_and_refers_only_to_its_own_methods(path):
-    from lerobot_autotraces.eval.benchmark import BenchmarkConfig
-    from lerobot_autotraces.eval.training_runs import CHECKPOINT_REF
+    from lerobot_autotraces.suites.benchmark import BenchmarkConfig
+    from lerobot_autotraces.suites.training_runs import CHECKPOINT_REF
 
     cfg = draccus.parse(BenchmarkConfig, config_path=path, args=[])
     names = [m.name for m in cfg.methods]

@@ -16,9 +16,7 @@ import torch
 from safetensors.torch import load_file
 
 from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, run
-
-from .lerobot_cli import TRAIN_ARGS
-from .policy_helpers import inference_batch
+from tests.fixtures import TRAIN_ARGS, inference_batch
 
 RECORD_EACH_RANK = """
 import os, sys

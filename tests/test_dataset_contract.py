@@ -10,9 +10,8 @@ import torch
 from lerobot_autotraces import dataset_contract
 from lerobot_autotraces.backbones import load_backbone
 from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
-from lerobot_autotraces.tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
-
-from .policy_helpers import build, raw_batch
+from lerobot_autotraces.model.tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
+from tests.fixtures import build, raw_batch
 
 
 def test_dataset_without_navigation_metadata_trains_with_a_warning(sample_dataset_root, tmp_path, caplog):

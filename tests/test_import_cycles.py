@@ -50,7 +50,9 @@ def import_graph(modules: dict[str, Path]) -> dict[str, set[str]]:
 def test_the_package_has_no_import_cycle():
     graph = import_graph(_modules())
     # The walk sees relative imports (`from .configuration_autotraces import AutoTracesConfig`).
-    assert "lerobot_autotraces.configuration_autotraces" in graph["lerobot_autotraces.inference_speedups"]
+    assert (
+        "lerobot_autotraces.configuration_autotraces" in graph["lerobot_autotraces.model.inference_speedups"]
+    )
     try:
         tuple(TopologicalSorter(graph).static_order())
     except CycleError as err:

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from .lerobot_cli import lerobot_train
+from tests.fixtures import lerobot_train
 
 
 @pytest.mark.slow

@@ -24,12 +24,12 @@ from conversion.errors import ConversionError
 from conversion.merge import check_navigation_matches
 from lerobot_autotraces.cot import annotate
 from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
-from lerobot_autotraces.eval import benchmark, evaluate
-from lerobot_autotraces.sample_data import main as sample_data_main
+from lerobot_autotraces.eval import evaluate
+from lerobot_autotraces.suites import benchmark
 from lerobot_autotraces.world import export
 from lerobot_autotraces.world.raw_writers import write_gnm_folder
-
-from .policy_helpers import build
+from lerobot_autotraces.world.sample_data import main as sample_data_main
+from tests.fixtures import build
 
 MAINS = {
     "autotraces-eval": evaluate.main,

@@ -4,28 +4,14 @@ from lerobot.configs.types import FeatureType, PolicyFeature
 from lerobot.processor import PolicyProcessorPipeline
 
 from lerobot_autotraces.geometry import compose_actions
+from lerobot_autotraces.model.tokenization import TRAJECTORY_TOKENS
 from lerobot_autotraces.modeling_autotraces import AutoTracesPolicy
-from lerobot_autotraces.tokenization import TRAJECTORY_TOKENS
-
-from .policy_helpers import build, inference_batch, raw_batch, tiny_config
+from tests.fixtures import build, inference_batch, overfit, raw_batch, tiny_config
 
 
 @pytest.fixture(scope="module")
 def point_setup(sample_dataset_root):
     return build(sample_dataset_root)
-
-
-def _overfit(policy, pre, dataset, indices, steps=60, lr=3e-3):
-    """A few optimiser steps on one batch so that greedy decoding emits `<point>` structure."""
-    policy.train()
-    optimizer = torch.optim.AdamW([p for p in policy.parameters() if p.requires_grad], lr=lr)
-    raw = raw_batch(dataset, indices)
-    for _ in range(steps):
-        loss, _ = policy.forward(pre(dict(raw)))
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-    policy.eval()
 
 
 def test_trajectory_tokens_are_in_tokenizer_and_embeddings(point_setup):
@@ -130,7 +116,7 @@ def test_padded_actions_never_become_targets(point_setup):
 def test_generation_equals_teacher_forcing(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root)
     indices = [2, 9, 15, 30]
-    _overfit(policy, pre, dataset, indices)
+    overfit(policy, pre, dataset, indices)
     horizons = [2, 5, 3, 4]
     batch = pre(inference_batch(dataset, indices, horizons))
     prediction = policy.predict_trajectory(batch)
@@ -199,7 +185,7 @@ def _last_tokens(policy, batch):
 def test_overfitted_policy_executes_requested_horizons(sample_dataset_root):
     policy, pre, _, dataset = build(sample_dataset_root, train_horizon_range=(3, 3))
     indices = [2, 9, 15, 30]
-    _overfit(policy, pre, dataset, indices, steps=150)
+    overfit(policy, pre, dataset, indices, steps=150)
     batch = pre(inference_batch(dataset, indices, [3] * 4))
     prediction = policy.predict_trajectory(batch)
     assert prediction.executed.all(), prediction
@@ -354,7 +340,7 @@ def test_rationales_are_looked_up_by_frame_index(tmp_path, monkeypatch):
     import pyarrow.parquet as pq
 
     from lerobot_autotraces.processor_autotraces import RATIONALE_KEY, AutoTracesRationaleStep
-    from lerobot_autotraces.rationale import load_rationale_table
+    from lerobot_autotraces.prompting.rationale import load_rationale_table
 
     (tmp_path / "data" / "chunk-000").mkdir(parents=True)
     rows = [[_cot_row("first")], [], [{**_cot_row("other"), "style": "vqa"}, _cot_row("third")]]

@@ -18,13 +18,12 @@ from lerobot.datasets import LeRobotDatasetMetadata
 from lerobot.policies.factory import make_policy
 from safetensors.torch import save_file
 
-from lerobot_autotraces import checkpoint_files
 from lerobot_autotraces.backbones import load_backbone
-from lerobot_autotraces.checkpoint_files import CheckpointError, load_weights
-from lerobot_autotraces.finite_inputs import NonFiniteInputError
+from lerobot_autotraces.checkpoints import checkpoint_files
+from lerobot_autotraces.checkpoints.checkpoint_files import CheckpointError, load_weights
 from lerobot_autotraces.modeling_autotraces import AutoTracesPolicy
-
-from .policy_helpers import build, raw_batch
+from lerobot_autotraces.utils.finite_inputs import NonFiniteInputError
+from tests.fixtures import build, raw_batch
 
 BIN = Path(sys.executable).parent
 HOSTILE_CONFIG_MODULE = """

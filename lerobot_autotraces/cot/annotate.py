@@ -36,8 +36,8 @@ from tqdm import tqdm
 from ..camera import CameraConfig, resolve_camera
 from ..cli import command, refuse
 from ..dataset_contract import NavigationMetadataError, read_navigation_metadata
-from ..jsonl_log import JsonlLogError, write_atomic
-from ..rationale import COT_STYLE
+from ..prompting.rationale import COT_STYLE
+from ..utils.jsonl_log import JsonlLogError, write_atomic
 from .backends import (
     Backend,
     BackendUnusable,

@@ -5,9 +5,9 @@ flight, and a rerun skips every sample whose prompt (hence answer) would be the 
 covers every setting that shapes the answer (backend, model, prompt, pictures), so records made with
 other settings stay in the file but are never reused. Failed samples are recorded too (for the record),
 but only done ones are skipped: a rerun retries the failures. The file is read back as every resumed
-JSONL is (`lerobot_autotraces.jsonl_log`): a line cut short by a kill at the end is dropped (its sample is
-asked again); a broken line elsewhere, a line that is no record, or one sample done twice is refused
-(`JsonlLogError`).
+JSONL is (`lerobot_autotraces.utils.jsonl_log`): a line cut short by a kill at the end is dropped (its
+sample is asked again); a broken line elsewhere, a line that is no record, or one sample done twice is
+refused (`JsonlLogError`).
 """
 
 import json
@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..jsonl_log import missing_fields, read_log
+from ..utils.jsonl_log import missing_fields, read_log
 
 STATUSES = ("done", "failed")
 

@@ -25,8 +25,8 @@ from lerobot.datasets.language import (
     language_feature_info,
 )
 
-from ..jsonl_log import write_atomic
-from ..rationale import register_cot_style
+from ..prompting.rationale import register_cot_style
+from ..utils.jsonl_log import write_atomic
 
 
 def rationale_row(text: str, style: str) -> dict:

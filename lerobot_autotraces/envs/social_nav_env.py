@@ -27,12 +27,12 @@ import numpy as np
 from gymnasium import spaces
 
 from lerobot_autotraces.dataset_contract import to_frame
-from lerobot_autotraces.setting_ranges import Range, check_ranges
 from lerobot_autotraces.world.pedestrians import Crowd
 from lerobot_autotraces.world.planner import rollout
 from lerobot_autotraces.world.scenes import FAMILIES, Scene, make_scene
 from lerobot_autotraces.world.simulate import SimulationSettings, SimulationStart
 
+from ..utils.setting_ranges import Range, check_ranges
 from .expert import ExpertPlanner
 from .motion import accelerate, arc_command
 from .observation import ContractCamera, contract_state

@@ -23,13 +23,13 @@ import numpy as np
 from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
-from ..jsonl_log import JsonlLogError, missing_fields, read_log, write_atomic
-from ..setting_ranges import check_ranges
+from ..suites.owned_paths import remove_owned
+from ..utils.jsonl_log import JsonlLogError, missing_fields, read_log, write_atomic
+from ..utils.setting_ranges import check_ranges
 from ..world.scenes import FAMILIES
 from .closed_loop_drivers import REFERENCES, Driver, ReferenceDriver, make_driver, stack_observations
 from .configuration_eval import CLOSED_LOOP_RANGES, EvalConfig
 from .metrics import Bootstrap, EvalError, cluster_bootstrap_ci, paired_difference
-from .owned_paths import remove_owned
 from .rollout_plots import RolloutPicture, outcome, plot_rollouts
 
 logger = logging.getLogger(__name__)

@@ -13,12 +13,12 @@ import torch
 from lerobot.envs.utils import env_to_policy_features, preprocess_observation
 from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 
+from ..ceilings.ceiling_fit import is_ceiling, load_ceiling
+from ..ceilings.privileged_perception import env_perception
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv, check_policy_features
 from ..geometry import split_state
-from .ceiling_fit import is_ceiling, load_ceiling
 from .metrics import EvalError
 from .predictors import load_policy_config, method_name, preprocessor_overrides
-from .privileged_perception import env_perception
 
 # Cruise speed of straight_to_goal (m/s): the world's expert drives 0.95-1.19 m/s on average.
 CRUISE_SPEED_MPS = 1.1

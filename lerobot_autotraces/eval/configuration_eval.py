@@ -5,7 +5,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..envs.configuration_social_nav import MAX_ENVS
-from ..setting_ranges import Range
+from ..utils.setting_ranges import Range
 from .metrics import Bootstrap
 
 # Seeds are the scenes' and gymnasium's: whole numbers in [0, 2**32).

@@ -26,7 +26,7 @@ from lerobot.utils.collate import lerobot_collate_fn
 from tqdm import tqdm
 
 from ..camera import CameraModel
-from ..checkpoint_files import CheckpointError
+from ..checkpoints.checkpoint_files import CheckpointError
 from ..cli import command
 from ..configuration_autotraces import SETTING_RANGES
 from ..dataset_contract import (
@@ -38,8 +38,8 @@ from ..dataset_contract import (
 )
 from ..envs.social_nav_env import check_env_settings
 from ..geometry import compose_actions, split_state
-from ..jsonl_log import write_atomic
-from ..setting_ranges import Range, check_fields, check_ranges
+from ..utils.jsonl_log import write_atomic
+from ..utils.setting_ranges import Range, check_fields, check_ranges
 from ..world.scenes import FAMILIES
 from .closed_loop import evaluate_closed_loop, evaluate_closed_loop_tasks
 from .configuration_eval import (

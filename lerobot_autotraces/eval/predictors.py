@@ -15,7 +15,7 @@ from lerobot.utils.import_utils import register_third_party_plugins
 
 from ..backbones import SMOLLM2_BACKBONES
 from ..backbones.hub import check_family
-from ..checkpoint_files import (
+from ..checkpoints.checkpoint_files import (
     CONFIG_FILE,
     check_safetensors_header,
     read_checkpoint_config,
@@ -23,7 +23,7 @@ from ..checkpoint_files import (
 )
 from ..dataset_contract import ACTION_KEY, STATE_KEY
 from ..geometry import compose_actions
-from ..trajectory_modes import trajectory_mode
+from ..prompting.trajectory_modes import trajectory_mode
 from .baselines import BASELINES, baseline_prediction
 from .metrics import EvalError
 

@@ -19,7 +19,7 @@ import numpy as np
 import torch
 
 from ..dataset_contract import STATE_KEY
-from ..frame_features import mean_colour_frames
+from ..model.frame_features import mean_colour_frames
 from .metrics import sample_errors
 from .predictors import HorizonPrediction, Predictor
 

@@ -2,6 +2,9 @@
 
 scenes (seeded families) -> simulate (social-force pedestrians, a planner that avoids them and the obstacles)
 -> render (the robot's pinhole camera) -> export (`autotraces-world`: SCAND bags, RECON HDF5, GNM folders).
+All synthetic data lives here: also `takeover_recordings` (`autotraces-takeover`: the expert's way back
+from the states a driver leads into), `synthetic_data` (a suite's recordings, converted and split) and
+`sample_data` (`autotraces-sample-data`: a small dataset in the contract from analytic paths).
 """
 
 from .export import WorldConfig, generate

@@ -34,8 +34,8 @@ from lerobot_autotraces.world.raw_writers import (
 )
 
 from ..cli import command
-from ..jsonl_log import write_atomic
-from ..setting_ranges import Range, check_fields, parse_image_size
+from ..utils.jsonl_log import write_atomic
+from ..utils.setting_ranges import Range, check_fields, parse_image_size
 from .recovery import RecoverySettings
 from .render import Camera, Renderer
 from .scenes import FAMILIES, episode_scene

@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..setting_ranges import Range, check_fields
+from ..utils.setting_ranges import Range, check_fields
 from .scenes import Scene
 
 # Closest a perturbed start may come to an obstacle (m beyond the robot's radius).

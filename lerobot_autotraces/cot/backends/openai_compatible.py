@@ -31,7 +31,7 @@ from typing import Any
 
 import httpx
 
-from ...setting_ranges import Range, check_fields
+from ...utils.setting_ranges import Range, check_fields
 from .base import BackendUnusable, Prompt, Reply, SampleFailure
 
 logger = logging.getLogger(__name__)

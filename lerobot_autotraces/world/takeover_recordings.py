@@ -1,0 +1,214 @@
+"""`autotraces-takeover`: the expert's way back from the states a driver leads the robot into, written as
+`autotraces-world` recordings.
+
+A policy trained on the expert's recordings leaves the expert's states after its first mistake, and no
+recording shows it the way back (covariate shift). DAgger (Ross et al., AISTATS 2011) lets the policy
+drive and asks the expert what to do where it went. Here a driver (a LeRobot checkpoint, a fitted ceiling
+or a reference) drives a closed-loop episode of each corpus scene; at the takeover the world's planner
+takes the wheel from exactly that state (the robot's motion, the goals reached, every person and the
+noise stream) and drives on to the goal. The recording starts at the takeover, so every stored motion is
+one the expert drove (the dataset contract) and each recording opens where the driver had gone. A SCAND
+bag also holds the driver's last `lead_in_s` of odometry before its first image, so the converter gives the
+first frames the history the driver really had (its motion is history only, never an `action`).
+
+    autotraces-takeover --driver=outputs/train/ckpt/pretrained_model --output_dir=raw/takeover \
+        --episodes=48 --families=corridor,plaza,street --seed=20000
+
+The takeover comes at a time drawn from [takeover_min_s, takeover_max_s] (from (seed, episode)), or
+`backoff_s` before the driver's drive ended (a contact or the goal), whichever is first. The manifest
+records per recording the driver, how long it drove and the world state it handed over, so the recording
+can be simulated again (`SimulationStart.from_json`; the privileged ceiling does). Only the SCAND, RECON
+and GNM writers of `autotraces-world` are used: the converter reads these recordings like any other.
+"""
+
+import logging
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from ..cli import command
+from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
+from ..eval.closed_loop_drivers import REFERENCES, Driver, make_driver, stack_observations
+from ..eval.metrics import EvalError
+from ..utils.setting_ranges import Range, check_fields
+from .export import (
+    WorldConfig,
+    WorldError,
+    prepare_output,
+    recording_robot,
+    write_episodes,
+    write_manifest,
+    write_recording,
+)
+from .scenes import Scene, episode_scene
+from .simulate import Episode, SimulationStart, simulate
+
+logger = logging.getLogger(__name__)
+
+# The random stream of the takeover times (the scene and the pedestrians have their own).
+TAKEOVER_STREAM = 7
+TAKEOVER_RANGES: dict[str, Range] = {
+    "takeover_min_s": Range(0.0, 3600.0),
+    "takeover_max_s": Range(0.0, 3600.0),
+    "backoff_s": Range(0.0, 600.0),
+    "lead_in_s": Range(0.0, 600.0),
+    "history_length": Range(1, 64, whole=True),
+}
+
+
+@dataclass
+class TakeoverConfig(WorldConfig):
+    # Who drives until the expert takes over: straight_to_goal, constant_velocity, a ceiling folder
+    # (autotraces-ceiling) or a LeRobot checkpoint (a folder or a Hub id).
+    driver: str = "straight_to_goal"
+    # The takeover comes at a time drawn uniformly from [takeover_min_s, takeover_max_s] (s) ...
+    takeover_min_s: float = 2.0
+    takeover_max_s: float = 20.0
+    # ... or this long before the driver's drive ended (a contact, the goal), if that is earlier (s).
+    backoff_s: float = 2.0
+    # The driver's last seconds before the takeover go into a SCAND bag's odometry ahead of the first
+    # image, which the converter reads as the first frames' history (at least history_length / fps).
+    lead_in_s: float = 10.0
+    # Past waypoints in the driver's state: its training data's history length.
+    history_length: int = 8
+    # Torch device of a checkpoint driver.
+    device: str = "cpu"
+    # Let a checkpoint driver run code from its Hub repository (off: only code installed here runs).
+    trust_remote_code: bool = False
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        check_fields(self, TAKEOVER_RANGES, prefix="--", error=WorldError)
+        if self.recovery.start_offset_m or self.recovery.start_yaw_deg:
+            raise WorldError(
+                "--recovery.start_offset_m and --recovery.start_yaw_deg do not apply: each recording starts "
+                "at the driver's takeover state (--recovery.push_* still do)"
+            )
+        if self.takeover_min_s > self.takeover_max_s:
+            raise WorldError(
+                f"--takeover_min_s={self.takeover_min_s:g} is after --takeover_max_s={self.takeover_max_s:g}"
+            )
+
+    def env(self, family: str, index: int) -> AutoTracesSocialNavEnv:
+        """The closed-loop environment the driver drives in: the recording's scene family, robot and
+        format, with the history length the driver reads."""
+        robot = recording_robot(self, index)
+        return AutoTracesSocialNavEnv(
+            task=family, history_length=self.history_length, raw_format=self.format, robot=robot
+        )
+
+
+@dataclass(frozen=True)
+class Takeover:
+    """Where the expert took the wheel: after how long, in which state."""
+
+    # Time the driver drove (s).
+    driven_s: float
+    # Whether the driver's drive ended before the drawn takeover time (contact or goal).
+    drive_ended: bool
+    # The world state handed over.
+    start: SimulationStart
+    # (M, 3) the driver's poses at the world steps before the takeover (the last `lead_in_s`).
+    lead_poses: np.ndarray
+
+
+def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: int) -> Takeover:
+    """Let `driver` drive recording `index`'s scene until its takeover; the state the expert goes on from."""
+    env_cfg = cfg.env(scene.family, index)
+    env = SocialNavEnv(**env_cfg.gym_kwargs)
+    planned_s = np.random.default_rng([cfg.seed, index, TAKEOVER_STREAM]).uniform(
+        cfg.takeover_min_s, cfg.takeover_max_s
+    )
+    planned = round(planned_s * env.fps)
+    observation, _ = env.reset(options={"scene": scene})
+    # A sampling driver (Diffusion) draws the same noise whichever worker drives the episode.
+    torch.manual_seed(int(np.random.default_rng([cfg.seed, index, TAKEOVER_STREAM, 1]).integers(2**31)))
+    driver.reset()
+    starts = [env.simulation_start()]  # one per step, before the step that ends the drive
+    ended = False
+    while len(starts) <= planned:
+        action = driver.act(stack_observations([observation]), [env])[0]
+        observation, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            ended = True
+            break
+        starts.append(env.simulation_start())
+    step = max(0, len(starts) - max(1, round(cfg.backoff_s * env.fps))) if ended else planned
+    dt = env.settings.dt_s
+    row = step * round(1.0 / (env.fps * dt))  # the takeover pose in the log of every world step
+    lead = env.episode_log().robot[max(0, row - round(cfg.lead_in_s / dt)) : row]
+    return Takeover(driven_s=step / env.fps, drive_ended=ended, start=starts[step], lead_poses=lead)
+
+
+def takeover_episode(
+    cfg: TakeoverConfig, driver: Driver, index: int
+) -> tuple[Episode, dict[str, Any], np.ndarray]:
+    """Recording `index`: the expert's drive from the driver's takeover state, its manifest entry and the
+    driver's lead-in poses."""
+    scene = episode_scene(cfg.family_list, cfg.seed, index)
+    takeover = drive_to_takeover(cfg, driver, scene, index)
+    episode = simulate(scene, cfg.simulation(), takeover.start)
+    entry = {
+        "takeover": {
+            "driver": driver.name,
+            "driven_s": takeover.driven_s,
+            "drive_ended": takeover.drive_ended,
+            "lead_in_s": round(len(takeover.lead_poses) * episode.dt_s, 6),
+            "start": takeover.start.to_json(),
+        }
+    }
+    return episode, entry, takeover.lead_poses
+
+
+def _driver(cfg: TakeoverConfig) -> Driver:
+    try:
+        return make_driver(cfg.driver, cfg.env(cfg.family_list[0], 0), cfg.device, cfg.trust_remote_code)
+    except EvalError as err:
+        raise WorldError(
+            f"--driver={cfg.driver} is neither a reference ({', '.join(REFERENCES)}), a ceiling folder nor a "
+            f"checkpoint that loads: {err}"
+        ) from err
+
+
+# Each worker process's own driver (a checkpoint's weights are loaded once per process, not per episode).
+_WORKER_DRIVER: list[Driver] = []
+
+
+def _start_worker(cfg: TakeoverConfig) -> None:
+    cv2.setNumThreads(1)  # the workers already use every core
+    torch.set_num_threads(1)
+    _WORKER_DRIVER.append(_driver(cfg))
+
+
+def _write_takeover(cfg: TakeoverConfig, index: int) -> list[dict[str, Any]]:
+    episode, extra, lead = takeover_episode(cfg, _WORKER_DRIVER[0], index)
+    return write_recording(cfg, index, episode, extra, lead)
+
+
+def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:
+    """Write the takeover corpus and its manifest (last, so a cut-short run never looks complete); with
+    several workers each loads its own driver."""
+    driver = _driver(cfg)  # refused before the output folder is touched; it drives here with one worker
+    _WORKER_DRIVER[:] = [driver]
+    prepare_output(cfg)
+    begin = time.perf_counter()
+    desc = f"takeovers ({driver.name})"
+    entries = write_episodes(cfg, _write_takeover, desc, initializer=_start_worker, initargs=(cfg,))
+    settings = {name: getattr(cfg, name) for name in ("driver", *TAKEOVER_RANGES)}
+    manifest = write_manifest(cfg, entries, time.perf_counter() - begin, {"takeover": settings})
+    ended = sum(entry["takeover"]["drive_ended"] for entry in entries)
+    logger.info("%d of %d drives ended (contact or goal) before their takeover time", ended, len(entries))
+    return manifest
+
+
+@command("autotraces-takeover", bad_input=(WorldError,))
+def main(cfg: TakeoverConfig) -> None:
+    record_takeovers(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,70 @@
+"""What each trajectory mode writes into a prompt and what stage 2 learns from it."""
+
+import pytest
+import torch
+
+from lerobot_autotraces.processor_autotraces import make_prompt_step
+from lerobot_autotraces.prompting.prompt import IGNORE_INDEX
+from lerobot_autotraces.prompting.text_trajectory import format_trajectory
+from tests.fixtures import tiny_config
+
+HISTORY = torch.tensor([[-0.8, 0.0], [-0.4, 0.05]])
+GOAL = torch.tensor([6.0, -1.5])
+FUTURE = torch.tensor([[0.4, 0.0], [0.8, 0.1], [1.2, 0.25]])
+
+
+def _builder(mode: str):
+    return make_prompt_step(tiny_config(trajectory_mode=mode, history_length=len(HISTORY))).builder
+
+
+def _positions(encoded, token_id):
+    return [i for i, tok in enumerate(encoded.input_ids) if tok == token_id]
+
+
+def test_point_answers_feed_each_waypoint_and_learn_it_one_step_early():
+    builder = _builder("point")
+    ids = builder.token_ids
+    encoded = builder.encode(HISTORY, GOAL, "go", len(FUTURE), future=FUTURE)
+    learned = [tok for tok in encoded.labels if tok != IGNORE_INDEX]
+    assert learned == [ids.start] + [ids.point] * 3 + [ids.end, builder.tokenizer.eos_token_id]
+    points = _positions(encoded, ids.point)
+    assert len(points) == len(HISTORY) + 1 + len(FUTURE)  # history, goal, answer
+    assert encoded.point_input_mask[points].all()
+    fed = encoded.point_values[points]
+    assert torch.equal(fed, torch.cat([HISTORY, GOAL[None], FUTURE]))
+    answer = points[len(HISTORY) + 1 :]
+    assert encoded.target_mask.nonzero().flatten().tolist() == [p - 1 for p in answer]
+    assert torch.equal(encoded.point_targets[encoded.target_mask], FUTURE)
+
+
+def test_text_answers_are_written_coordinates_with_no_point_token():
+    builder = _builder("text")
+    encoded = builder.encode(HISTORY, GOAL, "go", len(FUTURE), future=FUTURE)
+    assert not _positions(encoded, builder.token_ids.point)
+    assert not encoded.target_mask.any() and not encoded.point_input_mask.any()
+    learned = [tok for tok in encoded.labels if tok != IGNORE_INDEX]
+    assert builder.tokenizer.decode(learned, skip_special_tokens=True).strip() == format_trajectory(FUTURE, 2)
+    question = builder.tokenizer.decode(encoded.input_ids)
+    assert "(-0.80, 0.00), (-0.40, 0.05)" in question and "Goal: (6.00, -1.50)" in question
+
+
+def test_fixed_answers_are_placeholders_read_in_one_pass():
+    builder = _builder("fixed")
+    ids = builder.token_ids
+    longest = builder.max_horizon
+    question = builder.encode(HISTORY, GOAL, "go", 3)
+    example = builder.encode(HISTORY, GOAL, "go", 3, future=FUTURE)
+    # The question already ends with max_horizon placeholders, whatever T is asked: inference reads them.
+    assert question.input_ids == example.input_ids
+    assert question.input_ids[-longest - 2 :] == [ids.start] + [ids.point] * longest + [ids.end]
+    assert f"next {longest} waypoints" in builder.tokenizer.decode(question.input_ids)
+    assert all(tok == IGNORE_INDEX for tok in example.labels)  # no token is learned
+    placeholders = _positions(example, ids.point)[len(HISTORY) + 1 :]
+    assert not example.point_input_mask[placeholders].any()  # nothing is fed back
+    assert example.target_mask.nonzero().flatten().tolist() == placeholders[: len(FUTURE)]
+    assert torch.equal(example.point_targets[example.target_mask], FUTURE)
+
+
+def test_an_unknown_mode_is_refused_with_the_known_ones():
+    with pytest.raises(ValueError, match=r"one of \('point', 'text', 'fixed'\), got 'points'"):
+        tiny_config(trajectory_mode="points")
