@@ -25,7 +25,7 @@ from lerobot_autotraces.ceilings.privileged_ceiling import fit_privileged_ceilin
 from lerobot_autotraces.ceilings.state_ceiling import fit_ceiling
 from lerobot_autotraces.cli import command
 from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, evaluate_closed_loop_tasks, task_list
-from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
+from lerobot_autotraces.eval.configuration_eval import ClosedLoopConfig, DatasetRef, EvalConfig, PolicyRef
 from lerobot_autotraces.eval.metrics import paired_difference
 from lerobot_autotraces.world.recovery import RecoverySettings
 from lerobot_autotraces.world.synthetic_data import convert_world, record_world
@@ -71,11 +71,9 @@ class ValidationDrive:
 def drive(out: Path, on: ValidationDrive, policy: str | None = None, baseline: str | None = None) -> dict:
     """One method (a ceiling folder or a reference) driven on `on`'s episodes into `out` (resumable)."""
     cfg = EvalConfig(
-        closed_loop=True,
-        tasks=on.tasks,
-        episodes=on.episodes,
-        seed=on.seed,
-        episode_time_s=on.episode_time_s,
+        closed_loop=ClosedLoopConfig(
+            tasks=on.tasks, episodes=on.episodes, seed=on.seed, episode_time_s=on.episode_time_s
+        ),
         policy=PolicyRef(path=policy),
         baseline=baseline,
         output_dir=str(out),

@@ -9,6 +9,7 @@ else is a bug and keeps its traceback. The video encoder's banners stay off the 
 
 import functools
 import os
+import re
 import sys
 import typing
 from collections.abc import Callable
@@ -32,6 +33,27 @@ def refuse(command: str, problem: object) -> NoReturn:
     raise SystemExit(BAD_INPUT_EXIT_STATUS)
 
 
+# How draccus words a bad value of an optional nested config: a bad field (`--closed_loop.episodes=1.5`) or
+# a value that is no section at all (`--closed_loop=true`).
+OPTIONAL_SECTION_PROBLEM = re.compile(r"Could not decode the value into any of the given types: (\w+): (.*)")
+FIELD_PROBLEM = re.compile(r"`(\w+)`: (.*)")
+
+
+def _decoding_problem(err: DecodingError) -> tuple[str, str]:
+    """The option and what is wrong with it; a field of an optional section is named in full."""
+    key = ".".join(err.key_path)
+    section = OPTIONAL_SECTION_PROBLEM.fullmatch(" ".join(str(err.message).split()))
+    if not section:
+        return key, err.message
+    field = FIELD_PROBLEM.fullmatch(section.group(2))
+    if field:
+        return f"{key}.{field.group(1)}", field.group(2)
+    if "object has no attribute" in section.group(2):  # a plain value where the section's fields belong
+        fields = f"--{key}.FIELD=VALUE (or --{key}={{}})"
+        return key, f"{section.group(1)} is a section: give its fields, {fields}."
+    return key, err.message
+
+
 def command(name: str, bad_input: tuple[type[BaseException], ...] = ()) -> Callable:
     """Turn `main(cfg: SomeConfig)` into the command `name`: `main(args=None)` parses `args` (default:
     the command line) into SomeConfig and runs it; the `bad_input` exceptions (raised while parsing or
@@ -49,8 +71,8 @@ def command(name: str, bad_input: tuple[type[BaseException], ...] = ()) -> Calla
                 cfg = draccus.parse(config_class, args=args)
                 return body(cfg)
             except DecodingError as err:  # an option value of the wrong type (`--episodes=1.5`)
-                key = ".".join(err.key_path)
-                refuse(name, f"--{key}: {err.message}" if key else err.message)
+                key, message = _decoding_problem(err)
+                refuse(name, f"--{key}: {message}" if key else message)
             except ParsingError as err:
                 # A nested config's own check (its __post_init__) refused a value: that is bad input too.
                 if isinstance(err.__cause__, (ValueError, *bad_input)):

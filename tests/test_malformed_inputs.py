@@ -46,7 +46,7 @@ OPEN_LOOP = [
     "--sensitivity_samples=0",
     "--bootstrap_resamples=0",
 ]
-CLOSED_LOOP = ["--closed_loop=true", "--baseline=straight_to_goal", "--episodes=1", "--episode_time_s=2"]
+CLOSED_LOOP = ["--baseline=straight_to_goal", "--closed_loop.episodes=1", "--closed_loop.episode_time_s=2"]
 # A conversion of the tiny GNM recordings below: every recording in train, short segments kept.
 CONVERT = [
     "--source=gnm",
@@ -241,40 +241,46 @@ CASES = [
         r"--confidence=1\.5: give a level in \(0, 1\)",
     ),
     Case(
+        "closed-loop-not-a-section",
+        "autotraces-eval",
+        lambda i, out: ["--baseline=straight_to_goal", "--closed_loop=true", f"--output_dir={out}"],
+        r"--closed_loop: ClosedLoopConfig is a section: give its fields, --closed_loop\.FIELD=VALUE",
+    ),
+    Case(
         "closed-loop-unknown-task",
         "autotraces-eval",
-        lambda i, out: [*CLOSED_LOOP, "--task=moon", f"--output_dir={out}"],
-        r"--task='moon' is not a scene family",
+        lambda i, out: [*CLOSED_LOOP, "--closed_loop.task=moon", f"--output_dir={out}"],
+        r"--closed_loop\.task='moon' is not a scene family",
     ),
     Case(
         "closed-loop-negative-seed",
         "autotraces-eval",
-        lambda i, out: [*CLOSED_LOOP, "--seed=-1", f"--output_dir={out}"],
-        r"--seed must be a whole number in \[0, .*\], got -1\.",
+        lambda i, out: [*CLOSED_LOOP, "--closed_loop.seed=-1", f"--output_dir={out}"],
+        r"--closed_loop\.seed must be a whole number in \[0, .*\], got -1\.",
     ),
     Case(
         "closed-loop-batch-0",
         "autotraces-eval",
-        lambda i, out: [*CLOSED_LOOP, "--batch_size=0", f"--output_dir={out}"],
-        r"--batch_size must be a whole number in \[1, 256\], got 0\.",
+        lambda i, out: [*CLOSED_LOOP, "--closed_loop.batch_size=0", f"--output_dir={out}"],
+        r"--closed_loop\.batch_size must be a whole number in \[1, 256\], got 0\.",
     ),
     Case(
         "closed-loop-time-limit-1e9",
         "autotraces-eval",
-        lambda i, out: [*CLOSED_LOOP, "--episode_time_s=1e9", f"--output_dir={out}"],
-        r"--episode_time_s must be a number in \(0, 3600\], got 1000000000\.0",
+        lambda i, out: [*CLOSED_LOOP, "--closed_loop.episode_time_s=1e9", f"--output_dir={out}"],
+        r"--closed_loop\.episode_time_s must be a number in \(0, 3600\], got 1000000000\.0",
     ),
     Case(
         "closed-loop-time-limit-nan",
         "autotraces-eval",
-        lambda i, out: [*CLOSED_LOOP, "--episode_time_s=nan", f"--output_dir={out}"],
-        r"--episode_time_s must be a number in \(0, 3600\], got nan",
+        lambda i, out: [*CLOSED_LOOP, "--closed_loop.episode_time_s=nan", f"--output_dir={out}"],
+        r"--closed_loop\.episode_time_s must be a number in \(0, 3600\], got nan",
     ),
     Case(
         "closed-loop-time-limit-0",
         "autotraces-eval",
-        lambda i, out: [*CLOSED_LOOP, "--episode_time_s=0", f"--output_dir={out}"],
-        r"--episode_time_s must be a number in \(0, 3600\]",
+        lambda i, out: [*CLOSED_LOOP, "--closed_loop.episode_time_s=0", f"--output_dir={out}"],
+        r"--closed_loop\.episode_time_s must be a number in \(0, 3600\]",
     ),
     # autotraces-eval --policy.path: checkpoint folders, backbones and weight files.
     Case(

@@ -90,7 +90,7 @@ class CeilingConfig:
     # Recordings it is evaluated on, as `autotraces-eval` evaluates a checkpoint.
     dataset: DatasetRef = field(default_factory=DatasetRef)
     # Folder for metrics, tables, predictions and plots (as autotraces-eval writes them) and the fitted
-    # ceiling in OUT/ceiling/ (what `autotraces-eval --closed_loop=true --policy.path=OUT/ceiling` drives).
+    # ceiling in OUT/ceiling/ (what `autotraces-eval --policy.path=OUT/ceiling --closed_loop.*` drives).
     output_dir: str = "outputs/ceiling"
     # Horizons T to evaluate (the MLP is fitted up to the longest).
     horizons: list[int] = field(default_factory=lambda: [5, 8, 10])

@@ -1,8 +1,8 @@
-"""`autotraces-eval --closed_loop=true`: one method driving seeded social-navigation episodes.
+"""`autotraces-eval --closed_loop.*`: one method driving seeded social-navigation episodes.
 
-    autotraces-eval --closed_loop=true --policy.path=CKPT --task=office --episodes=20 --output_dir=OUT
-    autotraces-eval --closed_loop=true --baseline=expert --task=office --episodes=20 --output_dir=OUT
-    autotraces-eval --closed_loop=true --policy.path=CKPT --tasks=corridor,plaza,office --output_dir=OUT
+    autotraces-eval --policy.path=CKPT --closed_loop.task=office --closed_loop.episodes=20 --output_dir=OUT
+    autotraces-eval --baseline=expert --closed_loop.task=office --closed_loop.episodes=20 --output_dir=OUT
+    autotraces-eval --policy.path=CKPT --closed_loop.tasks=corridor,plaza,office --output_dir=OUT
 
 Episode k runs the scene of seed `seed + k` (the same seeds for every method, so methods are compared
 episode by episode). Each finished episode is appended to OUT/episodes.jsonl as it ends (a rerun with the
@@ -72,7 +72,7 @@ TABLE_METRICS = (
 )
 
 
-def task_list(value: str | list[str] | None, where: str = "--tasks") -> list[str]:
+def task_list(value: str | list[str] | None, where: str = "--closed_loop.tasks") -> list[str]:
     """Scene families from a list or a comma-separated string, each known and named once."""
     if value is None:
         return []
@@ -92,13 +92,14 @@ def task_list(value: str | list[str] | None, where: str = "--tasks") -> list[str
 
 def _settings(cfg: EvalConfig) -> dict:
     """What makes two runs' episodes the same: a resumed run must match them."""
+    loop = cfg.closed_loop
     settings = {
         "method": cfg.policy.path or cfg.baseline,
-        "task": cfg.task,
-        "seed": cfg.seed,
-        "episode_time_s": cfg.episode_time_s,
-        "batch_size": cfg.batch_size,
-        "n_action_steps": cfg.n_action_steps,
+        "task": loop.task,
+        "seed": loop.seed,
+        "episode_time_s": loop.episode_time_s,
+        "batch_size": loop.batch_size,
+        "n_action_steps": loop.n_action_steps,
     }
     if cfg.policy_overrides:  # only when given: episodes run before the option existed still resume
         settings["policy_overrides"] = cfg.policy_overrides
@@ -112,9 +113,8 @@ def _make_driver(cfg: EvalConfig, env_cfg: AutoTracesSocialNavEnv) -> Driver:
         if cfg.baseline not in REFERENCES:
             raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
         return ReferenceDriver(cfg.baseline, env_cfg.history_length)
-    return make_driver(
-        cfg.policy.path, env_cfg, cfg.device, cfg.trust_remote_code, cfg.n_action_steps, cfg.policy_overrides
-    )
+    steps, overrides = cfg.closed_loop.n_action_steps, cfg.policy_overrides
+    return make_driver(cfg.policy.path, env_cfg, cfg.device, cfg.trust_remote_code, steps, overrides)
 
 
 def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> list[tuple[dict, object, float]]:
@@ -137,7 +137,7 @@ def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> lis
     return [(metrics, log, policy_s / steps) for metrics, log in finished]
 
 
-def check_counts(episodes: object, batch_size: object, where: str = "--") -> None:
+def check_counts(episodes: object, batch_size: object, where: str = "--closed_loop.") -> None:
     """Refuse, before anything runs, an episode count or batch out of CLOSED_LOOP_RANGES."""
     check_ranges({"episodes": episodes, "batch_size": batch_size}, CLOSED_LOOP_RANGES, where, EvalError)
 
@@ -233,23 +233,27 @@ def _table(name: str, summary: dict) -> str:
 
 
 def evaluate_closed_loop(cfg: EvalConfig) -> dict:
-    """Run `cfg.episodes` seeded episodes of `cfg.task` with one method; write and return its metrics."""
-    if cfg.tasks is not None:
-        raise EvalError("several --tasks run through evaluate_closed_loop_tasks, one --task here.")
-    check_counts(cfg.episodes, cfg.batch_size)
-    cfg = replace(cfg, task=cfg.task or DEFAULT_TASK)
-    task_list([cfg.task], "--task")
+    """Run `closed_loop.episodes` seeded episodes of `closed_loop.task` with one method; write and return its
+    metrics."""
+    if cfg.closed_loop.tasks is not None:
+        raise EvalError(
+            "several --closed_loop.tasks run through evaluate_closed_loop_tasks, one --closed_loop.task here."
+        )
+    check_counts(cfg.closed_loop.episodes, cfg.closed_loop.batch_size)
+    cfg = replace(cfg, closed_loop=replace(cfg.closed_loop, task=cfg.closed_loop.task or DEFAULT_TASK))
+    loop = cfg.closed_loop
+    task_list([loop.task], "--closed_loop.task")
     out = Path(cfg.output_dir)
     settings = _settings(cfg)
     rows = read_episodes(out / EPISODES_FILE, settings)  # refused here, before anything runs or is removed
     other = read_other(Path(cfg.compare_to), settings) if cfg.compare_to else None
     out.mkdir(parents=True, exist_ok=True)
     remove_owned(out / METRICS_FILE, out)  # an earlier run's: written again once these episodes are in
-    env_cfg = AutoTracesSocialNavEnv(task=cfg.task, episode_time_s=cfg.episode_time_s)
+    env_cfg = AutoTracesSocialNavEnv(task=loop.task, episode_time_s=loop.episode_time_s)
     driver = _make_driver(cfg, env_cfg)
-    seeds = [cfg.seed + k for k in range(cfg.episodes)]
+    seeds = [loop.seed + k for k in range(loop.episodes)]
     todo = [s for s in seeds if s not in {row["seed"] for row in rows}]
-    envs = [SocialNavEnv(**env_cfg.gym_kwargs) for _ in range(min(cfg.batch_size, max(len(todo), 1)))]
+    envs = [SocialNavEnv(**env_cfg.gym_kwargs) for _ in range(min(loop.batch_size, max(len(todo), 1)))]
     pictures = out / ROLLOUTS_DIR
     pictures.mkdir(exist_ok=True)
     bar = tqdm(total=len(seeds), initial=len(rows), unit="episode", desc=f"closed loop ({driver.name})")
@@ -269,15 +273,15 @@ def evaluate_closed_loop(cfg: EvalConfig) -> dict:
     # The first episodes that have a picture, whichever run drew them (a resumed run keeps the earlier ones).
     drawn = [pictures / f"seed_{s}.npz" for s in seeds if (pictures / f"seed_{s}.npz").is_file()]
     if drawn:
-        plot_rollouts([RolloutPicture.load(path) for path in drawn[: cfg.max_plots]], out / "rollouts.png")
+        plot_rollouts([RolloutPicture.load(path) for path in drawn[: loop.max_plots]], out / "rollouts.png")
     result = {
         "method": cfg.name or driver.name,
         "closed_loop": True,
-        "task": cfg.task,
+        "task": loop.task,
         "episodes": len(rows),
         "seeds": [row["seed"] for row in rows],
-        "episode_time_s": cfg.episode_time_s,
-        "n_action_steps": cfg.n_action_steps,
+        "episode_time_s": loop.episode_time_s,
+        "n_action_steps": loop.n_action_steps,
         "policy_overrides": cfg.policy_overrides,
         "policy_s_per_step": float(np.mean([row["policy_s_per_step"] for row in rows])),
         "metrics": summarize(rows, cfg.bootstrap),
@@ -292,11 +296,10 @@ def evaluate_closed_loop(cfg: EvalConfig) -> dict:
 
 
 def _task_config(cfg: EvalConfig, task: str) -> EvalConfig:
-    """The one-family run of `task` within a `--tasks` run: OUT/<task>, paired with OTHER/<task>."""
+    """One family's run within a `--closed_loop.tasks` run: OUT/<task>, paired with OTHER/<task>."""
     return replace(
         cfg,
-        task=task,
-        tasks=None,
+        closed_loop=replace(cfg.closed_loop, task=task, tasks=None),
         output_dir=str(Path(cfg.output_dir) / task),
         compare_to=str(Path(cfg.compare_to) / task) if cfg.compare_to else None,
     )
@@ -325,13 +328,14 @@ def cell(row: dict) -> str:
 
 
 def evaluate_closed_loop_tasks(cfg: EvalConfig) -> dict:
-    """`--tasks`: one block of `cfg.episodes` seeded episodes per scene family into OUT/<task>/, then
-    OUT/summary.json and OUT/summary.md with every family's metrics. Every family's folder (and its
-    `--compare_to` counterpart) is checked before the first episode runs."""
-    if cfg.task is not None:
-        raise EvalError(f"give --task={cfg.task} or --tasks={cfg.tasks}, not both.")
-    tasks = task_list(cfg.tasks)
-    check_counts(cfg.episodes, cfg.batch_size)
+    """`--closed_loop.tasks`: one block of `closed_loop.episodes` seeded episodes per scene family into
+    OUT/<task>/, then OUT/summary.json and OUT/summary.md with every family's metrics. Every family's folder
+    (and its `--compare_to` counterpart) is checked before the first episode runs."""
+    loop = cfg.closed_loop
+    if loop.task is not None:
+        raise EvalError(f"give --closed_loop.task={loop.task} or --closed_loop.tasks={loop.tasks}, not both.")
+    tasks = task_list(loop.tasks)
+    check_counts(loop.episodes, loop.batch_size)
     for task in tasks:  # refused here, before any family runs
         sub = _task_config(cfg, task)
         settings = _settings(sub)
@@ -346,8 +350,9 @@ def evaluate_closed_loop_tasks(cfg: EvalConfig) -> dict:
     summary = {"method": method, "closed_loop": True, "tasks": tasks, "results": results}
     (out / "summary.md").write_text(
         f"# `{method}` in closed loop on {', '.join(f'`{t}`' for t in tasks)}\n\n"
-        f"Each family's own {cfg.episodes} seeded episodes (seeds {cfg.seed}-{cfg.seed + cfg.episodes - 1}, "
-        f"{cfg.episode_time_s:g} s limit); means with 95 % bootstrap intervals over episodes; each family's "
+        f"Each family's own {loop.episodes} seeded episodes "
+        f"(seeds {loop.seed}-{loop.seed + loop.episodes - 1}, "
+        f"{loop.episode_time_s:g} s limit); means with 95 % bootstrap intervals over episodes; each family's "
         "files in its own folder.\n\n" + summary_table(results)
     )
     write_atomic(out / SUMMARY_FILE, json.dumps(summary, indent=2))

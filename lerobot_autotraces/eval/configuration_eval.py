@@ -47,6 +47,30 @@ class DatasetRef:
 
 
 @dataclass
+class ClosedLoopConfig:
+    """Seeded episodes of the social-navigation environment: `autotraces-eval --closed_loop.*` and, with the
+    suite's own additions, a suite's `closed_loop:` section."""
+
+    # Scene family (corridor, plaza, office, street; default office).
+    task: str | None = None
+    # Several scene families instead (`corridor,plaza,street,office` or a list), each its own block of the
+    # same seeds into OUT/<task>/ (compare_to: OTHER/<task>), with OUT/summary.json beside.
+    tasks: list[str] | str | None = None
+    # Episodes per family, seeds seed, seed + 1, ... (the same for every method).
+    episodes: int = 20
+    # Seed of the first episode.
+    seed: int = 1000
+    # An episode is truncated after this long (s).
+    episode_time_s: float = 120.0
+    # Environments stepped together (one batched policy call per step).
+    batch_size: int = 8
+    # Episodes drawn top-down in rollouts.png.
+    max_plots: int = 6
+    # Motions a policy executes before it re-plans (None = the checkpoint's n_action_steps).
+    n_action_steps: int | None = None
+
+
+@dataclass
 class EvalConfig:
     policy: PolicyRef = field(default_factory=PolicyRef)
     dataset: DatasetRef = field(default_factory=DatasetRef)
@@ -87,23 +111,9 @@ class EvalConfig:
     sensitivity_samples: int = 32
     # Another autotraces-eval output folder, of the same samples: paired differences against that method.
     compare_to: str | None = None
-    # Closed loop instead: drive seeded episodes of the social-navigation environment (no dataset).
-    closed_loop: bool = False
-    # Closed loop: scene family (corridor, plaza, office, street; default office).
-    task: str | None = None
-    # Closed loop: several scene families instead (`corridor,plaza,street,office` or a list), each its own
-    # block of the same seeds into OUT/<task>/ (compare_to: OTHER/<task>), with OUT/summary.json beside.
-    tasks: list[str] | str | None = None
-    # Closed loop: episodes, seeds seed, seed + 1, ... (the same for every method).
-    episodes: int = 20
-    # Closed loop: seed of the first episode.
-    seed: int = 1000
-    # Closed loop: an episode is truncated after this long (s).
-    episode_time_s: float = 120.0
-    # Closed loop: episodes drawn top-down in rollouts.png.
-    max_plots: int = 6
-    # Closed loop: motions a policy executes before it re-plans (None = the checkpoint's n_action_steps).
-    n_action_steps: int | None = None
+    # Closed loop instead: drive seeded episodes of the social-navigation environment (no dataset), e.g.
+    # --closed_loop.task=office --closed_loop.episodes=20 (`--closed_loop={}`: every default).
+    closed_loop: ClosedLoopConfig | None = None
 
     @property
     def all_horizons(self) -> list[int]:

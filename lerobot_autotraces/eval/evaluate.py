@@ -2,8 +2,8 @@
 
     autotraces-eval --policy.path=CKPT --dataset.root=TEST --output_dir=OUT
     autotraces-eval --baseline=constant_velocity --dataset.root=TEST --output_dir=OUT [--compare_to=OTHER]
-    autotraces-eval --closed_loop=true --policy.path=CKPT --task=office --episodes=20 --output_dir=OUT
-    autotraces-eval --closed_loop=true --policy.path=CKPT --tasks=corridor,plaza,office --output_dir=OUT
+    autotraces-eval --policy.path=CKPT --closed_loop.task=office --closed_loop.episodes=20 --output_dir=OUT
+    autotraces-eval --policy.path=CKPT --closed_loop.tasks=corridor,plaza,office --output_dir=OUT
 
 Writes OUT/metrics.md, OUT/metrics.csv, OUT/predictions.npz and plots, then OUT/metrics.json last
 (atomically): an OUT without metrics.json is an evaluation that did not finish. Every report shows, per T,
@@ -157,13 +157,15 @@ def check_closed_loop_options(cfg: EvalConfig) -> None:
     """Refuse, before any folder is made or policy loaded, closed-loop settings that cannot run: an unknown
     scene family, a seed no scene has, a time limit, an episode count or a batch out of range."""
     check_output_dir(cfg)
-    if cfg.task is not None and cfg.task not in FAMILIES:
-        raise EvalError(f"--task={cfg.task!r} is not a scene family; choose one of {', '.join(FAMILIES)}.")
-    check_fields(cfg, CLOSED_LOOP_RANGES, "--", EvalError)
-    seeds = Range(0, SEED_LIMIT - cfg.episodes, whole=True)  # every episode's seed below the limit
-    check_ranges({"seed": cfg.seed}, {"seed": seeds}, "--", EvalError)
+    loop, where = cfg.closed_loop, "--closed_loop."
+    if loop.task is not None and loop.task not in FAMILIES:
+        choices = ", ".join(FAMILIES)
+        raise EvalError(f"{where}task={loop.task!r} is not a scene family; choose one of {choices}.")
+    check_fields(loop, CLOSED_LOOP_RANGES, where, EvalError)
+    seeds = Range(0, SEED_LIMIT - loop.episodes, whole=True)  # every episode's seed below the limit
+    check_ranges({"seed": loop.seed}, {"seed": seeds}, where, EvalError)
     try:
-        check_env_settings({"episode_time_s": cfg.episode_time_s}, where="--")
+        check_env_settings({"episode_time_s": loop.episode_time_s}, where=where)
     except ValueError as err:
         raise EvalError(str(err)) from None
 
@@ -376,9 +378,9 @@ BAD_INPUT = (EvalError, NavigationMetadataError, CheckpointError)
 
 @command("autotraces-eval", bad_input=BAD_INPUT)
 def main(cfg: EvalConfig) -> None:
-    if cfg.closed_loop:
+    if cfg.closed_loop is not None:
         check_closed_loop_options(cfg)
-        if cfg.tasks is not None:
+        if cfg.closed_loop.tasks is not None:
             for result in evaluate_closed_loop_tasks(cfg)["results"].values():
                 _log_closed_loop(result)
         else:

@@ -3,7 +3,7 @@ of each scene family (those the suite trained on and the held-out one), each met
 references (and the suite's `compare_to`) episode by episode within a family, and the methods that draw
 learning curves also drive a few validation episodes at every saved checkpoint."""
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 
 from ..envs.social_nav_env import check_env_settings
@@ -19,7 +19,7 @@ from ..eval.closed_loop import (
     task_list,
 )
 from ..eval.closed_loop_drivers import REFERENCES
-from ..eval.configuration_eval import SEED_LIMIT, EvalConfig, PolicyRef
+from ..eval.configuration_eval import SEED_LIMIT, ClosedLoopConfig, EvalConfig, PolicyRef
 from ..utils.setting_ranges import Range, check_fields
 
 # Paired differences reported against the compared method and the references.
@@ -35,25 +35,16 @@ SUITE_CLOSED_LOOP_RANGES: dict[str, Range] = {
 
 
 @dataclass
-class ClosedLoopSpec:
-    # Scene families, each its own block of the same seeds (a list, or `corridor,plaza,street,office`).
-    # None: every family the suite's synthetic world trains on plus its held-out one; `office` without
-    # a `synthetic:` section.
-    tasks: list[str] | str | None = None
-    # The older single-family form: `task: office` is `tasks: [office]` (give one of the two).
-    task: str | None = None
-    # Episodes per family, seeds seed, seed + 1, ... (the same for every method).
-    episodes: int = 16
+class ClosedLoopSpec(ClosedLoopConfig):
+    """`autotraces-eval`'s closed-loop settings (the families, episodes, seed, time limit, batch, re-planning,
+    plots) and what only a suite has: the references, the methods, the pairing and the learning curve.
+
+    `tasks` None: every family the suite's synthetic world trains on plus its held-out one (`office`
+    without a `synthetic:` section); `task: office` is the older single-family form of `tasks: [office]`.
+    """
+
     # Episodes of each family the suite trained on, if not `episodes` (held-out families run `episodes`).
     trained_episodes: int | None = None
-    # Seed of the first episode.
-    seed: int = 1000
-    # An episode is truncated after this long (s).
-    episode_time_s: float = 120.0
-    # Environments stepped together (one batched policy call per step).
-    batch_size: int = 8
-    # Motions every policy executes before it re-plans (None = each checkpoint's own).
-    n_action_steps: int | None = None
     # References that need no training, run beside the suite's methods.
     references: list[str] = field(default_factory=lambda: ["expert", "straight_to_goal", "constant_velocity"])
     # The suite's methods to run (None = every evaluated method with a checkpoint, and the fitted ceilings;
@@ -172,14 +163,13 @@ def check_closed_loop_spec(
         raise ValueError(f"closed_loop.compare_to={spec.compare_to!r} is not one of the runs {runs}.")
 
 
-def _eval_config(spec: ClosedLoopSpec, cfg, **settings) -> EvalConfig:
+def _eval_config(spec: ClosedLoopSpec, cfg, episodes: dict, **settings) -> EvalConfig:
+    """One method's `autotraces-eval` run: the spec's closed-loop settings, with `episodes` (one family's
+    task, episodes, seed, ...) in place of the section's own."""
+    shared = {f.name: getattr(spec, f.name) for f in fields(ClosedLoopConfig)}
+    closed_loop = ClosedLoopConfig(**{**shared, "tasks": None, **episodes})
     return EvalConfig(
-        closed_loop=True,
-        episode_time_s=spec.episode_time_s,
-        batch_size=spec.batch_size,
-        device=cfg.device,
-        trust_remote_code=cfg.trust_remote_code,
-        **settings,
+        closed_loop=closed_loop, device=cfg.device, trust_remote_code=cfg.trust_remote_code, **settings
     )
 
 
@@ -212,12 +202,13 @@ def run_closed_loop(
             eval_cfg = _eval_config(
                 spec,
                 cfg,
+                {
+                    "task": task,
+                    "episodes": episodes_of(spec, families, task),
+                    "n_action_steps": spec.n_action_steps if path else None,
+                },
                 policy=PolicyRef(path=path),
                 baseline=baseline,
-                task=task,
-                episodes=episodes_of(spec, families, task),
-                seed=spec.seed,
-                n_action_steps=spec.n_action_steps if path else None,
                 policy_overrides=dict(overrides.get(name, {})) if path else {},
                 output_dir=str(out / task / name),
                 name=name,
@@ -335,15 +326,16 @@ def closed_loop_learning_curve(
             eval_cfg = _eval_config(
                 spec,
                 cfg,
+                {
+                    "task": task,
+                    "episodes": spec.learning_curve_episodes,
+                    "seed": spec.learning_curve_seed,
+                    "max_plots": 2,
+                },
                 policy=PolicyRef(path=str(checkpoint)),
-                task=task,
-                episodes=spec.learning_curve_episodes,
-                seed=spec.learning_curve_seed,
-                n_action_steps=spec.n_action_steps,
                 policy_overrides=dict(overrides or {}),
                 output_dir=str(folder),
                 name=f"{name}@{step}",
-                max_plots=2,
             )
             result = evaluate_closed_loop(eval_cfg)
             per_task[task] = result["metrics"]["success"]["mean"]

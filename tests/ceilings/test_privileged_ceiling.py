@@ -115,8 +115,8 @@ def test_the_ceiling_fits_and_evaluates_through_autotraces_ceiling(world_splits,
     assert saved["privileged"] and saved["fit"]["perception_width"] == PERCEPTION_WIDTH
 
     closed = tmp_path / "closed"
-    drive = ["--closed_loop=true", f"--policy.path={out / 'ceiling'}", "--task=street", "--episodes=1"]
-    eval_main([*drive, "--episode_time_s=10", f"--output_dir={closed}"])
+    drive = [f"--policy.path={out / 'ceiling'}", "--closed_loop.task=street", "--closed_loop.episodes=1"]
+    eval_main([*drive, "--closed_loop.episode_time_s=10", f"--output_dir={closed}"])
     assert json.loads((closed / "metrics.json").read_text())["method"] == "privileged_ceiling"
 
 

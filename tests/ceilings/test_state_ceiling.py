@@ -106,8 +106,8 @@ def test_the_saved_ceiling_is_the_evaluated_one_and_drives_closed_loop(splits, t
     np.testing.assert_allclose(action[:2], first, atol=1e-6)  # it drives to its first predicted waypoint
 
     closed = tmp_path / "closed"
-    drive = ["--closed_loop=true", f"--policy.path={out / 'ceiling'}", "--task=corridor", "--episodes=2"]
-    eval_main([*drive, "--episode_time_s=15", f"--output_dir={closed}"])
+    drive = [f"--policy.path={out / 'ceiling'}", "--closed_loop.task=corridor", "--closed_loop.episodes=2"]
+    eval_main([*drive, "--closed_loop.episode_time_s=15", f"--output_dir={closed}"])
     metrics = json.loads((closed / "metrics.json").read_text())
     assert (metrics["method"], metrics["episodes"]) == ("state_ceiling", 2)
     with pytest.raises(

@@ -105,14 +105,11 @@ def test_lerobot_eval_runs_autotraces_live_in_the_environment(autotraces_checkpo
 
 def test_closed_loop_evaluation_of_a_checkpoint(autotraces_checkpoint, tmp_path):
     from lerobot_autotraces.eval.closed_loop import evaluate_closed_loop
-    from lerobot_autotraces.eval.configuration_eval import EvalConfig, PolicyRef
+    from lerobot_autotraces.eval.configuration_eval import ClosedLoopConfig, EvalConfig, PolicyRef
 
     cfg = EvalConfig(
         policy=PolicyRef(path=str(autotraces_checkpoint)),
-        closed_loop=True,
-        episodes=2,
-        batch_size=2,
-        episode_time_s=3,
+        closed_loop=ClosedLoopConfig(episodes=2, batch_size=2, episode_time_s=3),
         output_dir=str(tmp_path / "closed"),
         bootstrap_resamples=200,
     )

@@ -1,31 +1,29 @@
-"""`autotraces-eval --closed_loop=true`: seeded episodes, metrics with intervals, resumable, paired."""
+"""`autotraces-eval --closed_loop.*`: seeded episodes, metrics with intervals, resumable, paired."""
 
 import json
 import logging
 import shutil
+from dataclasses import fields
 
 import pytest
 
 from lerobot_autotraces.eval.closed_loop import EPISODES_FILE, HIGHER_IS_BETTER, evaluate_closed_loop
-from lerobot_autotraces.eval.configuration_eval import EvalConfig
+from lerobot_autotraces.eval.configuration_eval import ClosedLoopConfig, EvalConfig
 from lerobot_autotraces.eval.evaluate import main
 from lerobot_autotraces.eval.metrics import EvalError
 from lerobot_autotraces.suites.closed_loop_suite import ClosedLoopSpec, check_closed_loop_spec
 from tests.fixtures import refusal
 
+CLOSED_LOOP_FIELDS = {f.name for f in fields(ClosedLoopConfig)}
+
 
 def _cfg(tmp_path, name: str, baseline: str, **overrides) -> EvalConfig:
-    settings = dict(
-        baseline=baseline,
-        closed_loop=True,
-        task="office",
-        episodes=3,
-        batch_size=2,
-        episode_time_s=6,
-        output_dir=str(tmp_path / name),
-        bootstrap_resamples=200,
-    )
-    return EvalConfig(**{**settings, **overrides})
+    """A closed-loop run; overrides of ClosedLoopConfig's fields go into `closed_loop`, the rest beside it."""
+    loop = dict(task="office", episodes=3, batch_size=2, episode_time_s=6)
+    loop.update({k: v for k, v in overrides.items() if k in CLOSED_LOOP_FIELDS})
+    rest = {k: v for k, v in overrides.items() if k not in CLOSED_LOOP_FIELDS}
+    settings = dict(baseline=baseline, output_dir=str(tmp_path / name), bootstrap_resamples=200)
+    return EvalConfig(closed_loop=ClosedLoopConfig(**loop), **{**settings, **rest})
 
 
 @pytest.mark.slow
@@ -133,8 +131,13 @@ def _edited(finished, tmp_path, edit) -> tuple[str, list[str]]:
 
 def _cli(out: str, *extra: str) -> list[str]:
     """autotraces-eval arguments of the `finished` run."""
-    settings = ["--task=office", "--episodes=2", "--batch_size=2", "--episode_time_s=6"]
-    return ["--closed_loop=true", "--baseline=constant_velocity", *settings, f"--output_dir={out}", *extra]
+    settings = [
+        "--closed_loop.task=office",
+        "--closed_loop.episodes=2",
+        "--closed_loop.batch_size=2",
+        "--closed_loop.episode_time_s=6",
+    ]
+    return ["--baseline=constant_velocity", *settings, f"--output_dir={out}", *extra]
 
 
 @pytest.mark.parametrize("tear", ["mid-json", "no-newline"])
@@ -167,7 +170,7 @@ def test_a_broken_line_before_the_last_is_refused_naming_the_file_and_line(finis
 
 def test_a_duplicated_episode_is_refused_naming_the_seed_and_the_file(finished, tmp_path, capsys):
     out, _ = _edited(finished, tmp_path, lambda lines: [lines[0], lines[0], lines[1]])
-    line = refusal(capsys, main, _cli(out, "--episodes=3"))
+    line = refusal(capsys, main, _cli(out, "--closed_loop.episodes=3"))
     assert line == (
         f"autotraces-eval: {out}/{EPISODES_FILE} holds seed 1000 twice (lines 1 and 2); "
         "use another --output_dir or delete it."
@@ -204,10 +207,11 @@ def test_a_comparison_with_episodes_of_another_task_is_refused_before_running(fi
 @pytest.mark.parametrize("episodes", ["0", "-1", "1.5"])
 def test_fewer_than_one_episode_is_refused_with_exit_status_2(tmp_path, capsys, episodes):
     out = tmp_path / "run"
-    line = refusal(capsys, main, _cli(str(out), f"--episodes={episodes}"))
-    assert line.startswith("autotraces-eval: --episodes") and episodes in line
+    line = refusal(capsys, main, _cli(str(out), f"--closed_loop.episodes={episodes}"))
+    assert line.startswith("autotraces-eval: --closed_loop.episodes") and episodes in line
     assert not out.exists()  # nothing ran, no metrics.json with 0 episodes
-    with pytest.raises(EvalError, match=r"--episodes must be a whole number in \[1, 100000\], got 0\."):
+    refused = r"--closed_loop\.episodes must be a whole number in \[1, 100000\], got 0\."
+    with pytest.raises(EvalError, match=refused):
         evaluate_closed_loop(_cfg(tmp_path, "run", "constant_velocity", episodes=0))
     with pytest.raises(ValueError, match=r"closed_loop.episodes must be a whole number in \[1, 100000\]"):
         check_closed_loop_spec(ClosedLoopSpec(episodes=0, methods=[]), [])
@@ -248,11 +252,15 @@ def test_several_tasks_each_run_their_own_block_into_their_folder_with_a_summary
     out = str(tmp_path / "cli")
 
     def tasks(value: str) -> list[str]:
-        return [arg for arg in _cli(out, f"--tasks={value}") if not arg.startswith("--task=")]
+        return [
+            arg
+            for arg in _cli(out, f"--closed_loop.tasks={value}")
+            if not arg.startswith("--closed_loop.task=")
+        ]
 
     main(tasks("corridor,office"))
     assert json.loads((tmp_path / "cli" / "summary.json").read_text())["tasks"] == ["corridor", "office"]
-    assert "not both" in refusal(capsys, main, _cli(out, "--tasks=corridor,office"))
+    assert "not both" in refusal(capsys, main, _cli(out, "--closed_loop.tasks=corridor,office"))
     line = refusal(capsys, main, tasks("corridor,atrium"))
     assert "unknown scene families ['atrium']" in line
 
@@ -343,7 +351,7 @@ def test_closed_loop_seeds_a_recording_was_made_with_are_refused_before_anything
     manifest.parent.mkdir(parents=True)
     manifest.write_text(json.dumps({"files": [{"file": "office_00007.bag", "scene_seed": 1005}]}))
     with pytest.raises(
-        ValueError, match=r"seed 1005 \(of seeds 1000-1015\).*raw/held_out_scene/office_00007.bag"
+        ValueError, match=r"seed 1005 \(of seeds 1000-1019\).*raw/held_out_scene/office_00007.bag"
     ):
         run_benchmark(suite())
     assert not (tmp_path / "data").exists()

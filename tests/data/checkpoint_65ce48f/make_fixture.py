@@ -1,7 +1,8 @@
 """Write a tiny AutoTraces checkpoint in the layout of commit 65ce48f and what it answers.
 
-Its weights sit at the policy's top level (`vlm.*`, `point_encoder.*`, ...); tests/checkpoints/test_checkpoint_layouts.py
-loads it with the current layout. It was written, on a checkout of 65ce48f, by
+Its weights sit at the policy's top level (`vlm.*`, `point_encoder.*`, ...);
+tests/checkpoints/test_checkpoint_layouts.py loads it with the current layout. It was written, on a
+checkout of 65ce48f, by
 `HF_HUB_OFFLINE=1 PYTHONPATH=. python tests/data/checkpoint_65ce48f/make_fixture.py OUT/checkpoint`
 (OUT/expected.json beside it: the waypoints and the eval-mode per-sample losses on the sample dataset).
 """
