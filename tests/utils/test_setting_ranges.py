@@ -11,7 +11,12 @@ from lerobot_autotraces.configuration_autotraces import SETTING_RANGES, AutoTrac
 from lerobot_autotraces.cot.backends.openai_compatible import OPENAI_SETTING_RANGES, OpenAIConfig
 from lerobot_autotraces.envs.configuration_social_nav import AutoTracesSocialNavEnv
 from lerobot_autotraces.envs.social_nav_env import ENV_SETTING_RANGES
-from lerobot_autotraces.eval.configuration_eval import CLOSED_LOOP_RANGES, OPEN_LOOP_RANGES, EvalConfig
+from lerobot_autotraces.eval.configuration_eval import (
+    CLOSED_LOOP_RANGES,
+    OPEN_LOOP_RANGES,
+    ClosedLoopConfig,
+    EvalConfig,
+)
 from lerobot_autotraces.eval.evaluate import check_closed_loop_options, check_options
 from lerobot_autotraces.eval.metrics import EvalError
 from lerobot_autotraces.suites.benchmark import SUITE_RANGES, BenchmarkConfig
@@ -28,7 +33,7 @@ TABLES = {
     "OPENAI_SETTING_RANGES": (OPENAI_SETTING_RANGES, OpenAIConfig),
     "ENV_SETTING_RANGES": (ENV_SETTING_RANGES, AutoTracesSocialNavEnv),
     "SUITE_RANGES": (SUITE_RANGES, BenchmarkConfig),
-    "CLOSED_LOOP_RANGES": (CLOSED_LOOP_RANGES, EvalConfig),
+    "CLOSED_LOOP_RANGES": (CLOSED_LOOP_RANGES, ClosedLoopConfig),
     "SUITE_CLOSED_LOOP_RANGES": (SUITE_CLOSED_LOOP_RANGES, ClosedLoopSpec),
     "OPEN_LOOP_RANGES": (OPEN_LOOP_RANGES, EvalConfig),
     "SAMPLE_DATA_RANGES": (SAMPLE_DATA_RANGES, SampleDataConfig),
@@ -161,16 +166,18 @@ def _convert(tmp_path, **changes):
             r"--sensitivity_samples must",
         ),
         (
-            lambda t: check_closed_loop_options(EvalConfig(output_dir=str(t / "e"), n_action_steps=0)),
+            lambda t: check_closed_loop_options(
+                EvalConfig(output_dir=str(t / "e"), closed_loop=ClosedLoopConfig(n_action_steps=0))
+            ),
             EvalError,
-            r"--n_action_steps must be a whole number in \[1, 100\]",
+            r"--closed_loop\.n_action_steps must be a whole number in \[1, 100\]",
         ),
         (
             lambda t: check_closed_loop_options(
-                EvalConfig(output_dir=str(t / "e"), seed=2**32 - 1, episodes=2)
+                EvalConfig(output_dir=str(t / "e"), closed_loop=ClosedLoopConfig(seed=2**32 - 1, episodes=2))
             ),
             EvalError,
-            r"--seed must be a whole number in \[0, ",
+            r"--closed_loop\.seed must be a whole number in \[0, ",
         ),
     ],
     ids=[
