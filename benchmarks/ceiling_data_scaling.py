@@ -24,7 +24,8 @@ from lerobot_autotraces.ceilings.privileged_ceiling import privileged_features
 from lerobot_autotraces.ceilings.privileged_perception import PERCEPTION_WIDTH
 from lerobot_autotraces.cli import command
 from lerobot_autotraces.eval.configuration_eval import DatasetRef
-from lerobot_autotraces.world.synthetic_data import SyntheticDataSpec, prepare_synthetic_data
+from lerobot_autotraces.world.configuration_synthetic import SyntheticDataSpec
+from lerobot_autotraces.world.synthetic_data import prepare_synthetic_data
 
 
 def _inputs(ref: DatasetRef, horizon: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -48,10 +48,11 @@ from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver
 from lerobot_autotraces.eval.configuration_eval import DatasetRef
 from lerobot_autotraces.eval.metrics import paired_difference
 from lerobot_autotraces.utils.jsonl_log import write_atomic
+from lerobot_autotraces.world.configuration_world import TakeoverConfig
 from lerobot_autotraces.world.export import MANIFEST
 from lerobot_autotraces.world.scenes import corpus_scene_seed
 from lerobot_autotraces.world.synthetic_data import convert_world
-from lerobot_autotraces.world.takeover_recordings import TakeoverConfig, record_takeovers
+from lerobot_autotraces.world.takeover_recordings import record_takeovers
 
 KINDS = ("state", "privileged")
 LABELS = ("states", "takeover")

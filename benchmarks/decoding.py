@@ -31,7 +31,8 @@ from lerobot_autotraces.cli import command
 from lerobot_autotraces.geometry import compose_actions
 from lerobot_autotraces.processor_autotraces import AutoTracesPromptStep
 from lerobot_autotraces.prompting.batch_keys import QUESTION_PREFIX
-from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.sample_data import write_sample_dataset
 
 HORIZONS = (5, 10, 15, 20)
 # Points of the step comparison's answer: steps 1 and STEP_POINTS are compared for flatness.

@@ -31,7 +31,8 @@ from lerobot_autotraces.backbones.llava import build_model, build_processor
 from lerobot_autotraces.backbones.tiny import VISION_CONFIG, tiny_tokenizer
 from lerobot_autotraces.cli import command, refuse
 from lerobot_autotraces.model.optim import bitsandbytes_usable
-from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.sample_data import write_sample_dataset
 
 # LLaVA-NeXT-Video-7B: Vicuna-7B and CLIP ViT-L/14 at 336 px (144 tokens a frame after 2x2 pooling).
 SHAPES = {

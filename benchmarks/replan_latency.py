@@ -31,7 +31,8 @@ from lerobot.utils.collate import lerobot_collate_fn
 from loop_timing import PartTimer
 
 from lerobot_autotraces.cli import command
-from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.sample_data import write_sample_dataset
 
 VARIANTS = {
     "live, merged": (True, True),

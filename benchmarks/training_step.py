@@ -22,7 +22,8 @@ from lerobot.utils.collate import lerobot_collate_fn
 
 from lerobot_autotraces.cli import command
 from lerobot_autotraces.prompting.prompt import IGNORE_INDEX
-from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.sample_data import write_sample_dataset
 
 
 def plain_step(policy, inputs) -> None:

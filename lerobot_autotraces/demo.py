@@ -17,29 +17,17 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from .cli import command
-from .suites.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
+from .configuration_demo import DemoConfig
+from .suites.benchmark import run_benchmark
 from .suites.claims import ClaimSpec
 from .suites.closed_loop_suite import ClosedLoopSpec
-from .world.synthetic_data import SyntheticDataSpec
+from .suites.configuration_suite import BenchmarkConfig, MethodSpec
+from .world.configuration_synthetic import SyntheticDataSpec
 
 logger = logging.getLogger(__name__)
 
 TRAIN_FAMILIES = "corridor,plaza,street"
 HELD_OUT_FAMILY = "office"
-
-
-@dataclass
-class DemoConfig:
-    # Folder for everything the demo writes (raw files, datasets, runs, evaluations, report.md).
-    output_dir: Path = Path("outputs/demo")
-    # Tiny random backbone and a few steps: checks the pipeline in minutes, results mean nothing.
-    quick: bool = False
-    # Worker processes for the world and the converter.
-    workers: int = 2
-    # Seed of the world and of the splits.
-    seed: int = 0
-    # Samples evaluated per test set, spread over it (default: the scale's, 24; quick: 8).
-    max_samples: int | None = None
 
 
 @dataclass(frozen=True)

@@ -6,7 +6,8 @@ os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset  # noqa: E402
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.sample_data import write_sample_dataset  # noqa: E402
 
 
 @pytest.fixture(scope="session")

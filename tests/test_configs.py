@@ -32,7 +32,7 @@ SUITES = sorted((Path(__file__).parents[1] / "configs" / "benchmark").glob("*.ya
 
 @pytest.mark.parametrize("path", SUITES, ids=[p.name for p in SUITES])
 def test_benchmark_suite_parses_and_refers_only_to_its_own_methods(path):
-    from lerobot_autotraces.suites.benchmark import BenchmarkConfig
+    from lerobot_autotraces.suites.configuration_suite import BenchmarkConfig
     from lerobot_autotraces.suites.training_runs import CHECKPOINT_REF
 
     cfg = draccus.parse(BenchmarkConfig, config_path=path, args=[])

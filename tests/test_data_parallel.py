@@ -15,7 +15,8 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, run
+from lerobot_autotraces.cot.annotate import run
+from lerobot_autotraces.cot.configuration_annotate import AnnotateConfig, AnnotateDatasetConfig
 from tests.fixtures import TRAIN_ARGS, inference_batch
 
 RECORD_EACH_RANK = """

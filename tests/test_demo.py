@@ -4,7 +4,8 @@ import json
 
 import pytest
 
-from lerobot_autotraces.demo import DemoConfig, run
+from lerobot_autotraces.configuration_demo import DemoConfig
+from lerobot_autotraces.demo import run
 
 
 @pytest.mark.slow

@@ -1,7 +1,11 @@
 """No module of the package imports itself round a loop, counting every import statement: function-level
-ones and those under TYPE_CHECKING too, since a loop there still ties the modules into one unit to read."""
+ones and those under TYPE_CHECKING too, since a loop there still ties the modules into one unit to read.
+And every command's config is a leaf that imports no module running a command."""
 
 import ast
+import importlib
+import tomllib
+import typing
 from graphlib import CycleError, TopologicalSorter
 from pathlib import Path
 
@@ -68,3 +72,29 @@ def test_a_cycle_through_type_checking_is_found(tmp_path):
     modules["pkg.b"].write_text("import typing\nif typing.TYPE_CHECKING:\n    from pkg.a import x\n")
     with pytest.raises(CycleError):
         tuple(TopologicalSorter(import_graph(modules)).static_order())
+
+
+def _config_class(entry_point: str) -> type:
+    """The config dataclass a command parses: the type of its `main`'s first parameter."""
+    module, function = entry_point.split(":")
+    main = getattr(importlib.import_module(module), function)
+    hints = typing.get_type_hints(getattr(main, "__wrapped__", main))
+    return hints[next(name for name in hints if name != "return")]
+
+
+def test_every_command_config_is_a_leaf_that_imports_no_runner():
+    """As `lerobot/configs/eval.py` beside `scripts/lerobot_eval.py`: a command's config can be read, built
+    and reused (a suite builds `autotraces-eval`'s) without importing what runs any command."""
+    scripts = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"]
+    graph = import_graph(_modules())
+    runners = {entry.split(":")[0] for entry in scripts.values()}
+    for name, entry in scripts.items():
+        leaf = _config_class(entry).__module__
+        reached, todo = set(), [leaf]
+        while todo:
+            for imported in graph.get(todo.pop(), ()):
+                if imported not in reached:
+                    reached.add(imported)
+                    todo.append(imported)
+        assert leaf not in runners, f"{name}'s config lives in a runner, {leaf}"
+        assert not reached & runners, f"{name}'s config ({leaf}) imports runners {sorted(reached & runners)}"

@@ -8,20 +8,11 @@ Prints the cache folder's report: the probe's validation error against the media
 """
 
 import shutil
-from dataclasses import dataclass, field
 
 from ..cli import command
 from . import load_backbone
+from .configuration_pretrain_vision import PretrainVisionConfig
 from .smollm2 import VISION_REPORT, ensure_world_vision, world_vision_dir
-from .world_vision import VisionPretrainingConfig
-
-
-@dataclass
-class PretrainVisionConfig:
-    # Corpus and training of the tower; the defaults are what `--policy.backbone=smollm2` loads.
-    pretraining: VisionPretrainingConfig = field(default_factory=VisionPretrainingConfig)
-    # Pretrain again, replacing the cached tower of these settings.
-    force: bool = False
 
 
 @command("autotraces-pretrain-vision", bad_input=(ValueError, OSError))

@@ -25,7 +25,7 @@ from torch import nn
 from tqdm import tqdm
 
 from ..dataset_contract import IMAGE_SHAPE, crop_and_resize
-from ..world.export import format_camera
+from ..world.configuration_world import format_camera
 from ..world.render import Renderer
 from ..world.scenes import Scene, make_scene
 

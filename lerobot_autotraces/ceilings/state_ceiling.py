@@ -10,7 +10,7 @@ longest horizon), never of a test set.
 from __future__ import annotations
 
 import logging
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from pathlib import Path
 
 from ..cli import command
@@ -27,6 +27,7 @@ from .ceiling_fit import (
     future_pairs,
     save_ceiling,
 )
+from .configuration_ceiling import CeilingConfig
 from .privileged_ceiling import (
     PRIVILEGED,
     PrivilegedCeilingPredictor,
@@ -79,34 +80,6 @@ def ceiling_predictor(ceiling: SavedCeiling, dataset: DatasetRef) -> Predictor:
         features = privileged_features(dataset.root, dataset.repo_id)
         return PrivilegedCeilingPredictor(ceiling.model, ceiling.history_length, features, ceiling.name)
     return StateCeilingPredictor(ceiling.model, ceiling.history_length, ceiling.name)
-
-
-@dataclass
-class CeilingConfig:
-    # Recordings the MLP is fitted on (the train split the learned methods were trained on).
-    train: DatasetRef = field(default_factory=DatasetRef)
-    # Recordings whose best point is kept (the validation split).
-    validation: DatasetRef = field(default_factory=DatasetRef)
-    # Recordings it is evaluated on, as `autotraces-eval` evaluates a checkpoint.
-    dataset: DatasetRef = field(default_factory=DatasetRef)
-    # Folder for metrics, tables, predictions and plots (as autotraces-eval writes them) and the fitted
-    # ceiling in OUT/ceiling/ (what `autotraces-eval --policy.path=OUT/ceiling --closed_loop.*` drives).
-    output_dir: str = "outputs/ceiling"
-    # Horizons T to evaluate (the MLP is fitted up to the longest).
-    horizons: list[int] = field(default_factory=lambda: [5, 8, 10])
-    # Evaluate at most this many samples, spread evenly (the same as a compared evaluation's).
-    max_samples: int | None = None
-    # Also read the simulator's perception of each frame (autotraces-world recordings only): the
-    # privileged-perception ceiling, named privileged_ceiling unless --name says otherwise.
-    privileged: bool = False
-    # Name shown in tables and plots (default: state_ceiling, or privileged_ceiling with --privileged).
-    name: str | None = None
-    # Another autotraces-eval output folder of the same samples: paired differences against that method.
-    compare_to: str | None = None
-    # Samples re-predicted with the camera, history and goal withheld (the camera never moves it).
-    sensitivity_samples: int = 32
-    # How the MLP is fitted.
-    fit: CeilingFitConfig = field(default_factory=CeilingFitConfig)
 
 
 def _name(cfg: CeilingConfig) -> str:

@@ -25,86 +25,35 @@ import sys
 import threading
 import time
 from concurrent.futures import FIRST_COMPLETED, Future, ThreadPoolExecutor, wait
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 from functools import partial
 from pathlib import Path
 from pprint import pformat
-from typing import Any, Literal
+from typing import Any
 
 from tqdm import tqdm
 
-from ..camera import CameraConfig, resolve_camera
+from ..camera import resolve_camera
 from ..cli import command, refuse
 from ..dataset_contract import NavigationMetadataError, read_navigation_metadata
-from ..prompting.rationale import COT_STYLE
 from ..utils.jsonl_log import JsonlLogError, write_atomic
 from .backends import (
     Backend,
     BackendUnusable,
     GeometricBackend,
-    GeometricConfig,
     OpenAICompatibleBackend,
-    OpenAIConfig,
     Prompt,
     SampleFailure,
     TransformersBackend,
-    TransformersConfig,
 )
 from .cache import ResultCache
+from .configuration_annotate import AnnotateConfig
 from .instruction import AnswerError, parse_answer, reprompt
-from .meta_actions import MetaActionConfig
-from .prompting import PromptConfig, RequestBuilder
+from .prompting import RequestBuilder
 from .samples import FrameReader, read_samples
 from .writer import write_rationales
 
 logger = logging.getLogger(__name__)
-BackendName = Literal["geometric", "openai", "transformers"]
-
-
-@dataclass
-class AnnotateDatasetConfig:
-    # Root of the local LeRobotDataset to annotate (rewritten in place).
-    root: Path
-    # Dataset name for LeRobot's loader (nothing is downloaded).
-    repo_id: str = "local/dataset"
-    # Episodes to annotate; unset = all. Frames of other episodes keep their rationales.
-    episodes: list[int] | None = None
-    # Video decoder for LeRobotDataset (pyav, torchcodec); unset = LeRobot's default.
-    video_backend: str | None = None
-
-
-@dataclass
-class AnnotateConfig:
-    # The dataset to annotate.
-    dataset: AnnotateDatasetConfig
-    # Who writes the rationales: geometric (offline), openai (any compatible server), transformers (local).
-    backend: BackendName = "geometric"
-    # Language style of the rationale rows (the policy's --policy.rationale_style).
-    style: str = COT_STYLE
-    # Requests in flight at once (the transformers and geometric backends run one at a time).
-    concurrency: int = 8
-    # Folder of the cache and the report; unset = <root>/meta/cot_annotations.
-    cache_dir: Path | None = None
-    # Write the rationales into the dataset at the end (false: cache and report only).
-    write: bool = True
-    # Show a progress bar.
-    progress: bool = True
-    # What the VLM is shown: camera frames, future horizon, pictures.
-    prompt: PromptConfig = field(default_factory=PromptConfig)
-    # Curvature window and thresholds of the meta-actions.
-    meta_actions: MetaActionConfig = field(default_factory=MetaActionConfig)
-    # Camera model for the overlay on the camera frame.
-    camera: CameraConfig = field(default_factory=CameraConfig)
-    # --backend=openai: server, model, key variable, timeouts, retries.
-    openai: OpenAIConfig = field(default_factory=OpenAIConfig)
-    # --backend=transformers: local model.
-    transformers: TransformersConfig = field(default_factory=TransformersConfig)
-    # --backend=geometric: thresholds of the template rationale.
-    geometric: GeometricConfig = field(default_factory=GeometricConfig)
-
-    @property
-    def resolved_cache_dir(self) -> Path:
-        return self.cache_dir or Path(self.dataset.root) / "meta" / "cot_annotations"
 
 
 def make_backend(cfg: AnnotateConfig) -> Backend:

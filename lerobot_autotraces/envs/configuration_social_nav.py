@@ -24,7 +24,7 @@ from lerobot.envs.configs import EnvConfig
 from lerobot.envs.utils import FreezeAfterEpisodeEnd, env_to_policy_features
 from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
-from lerobot_autotraces.world.export import FORMATS, MOUNT_HEIGHT_M
+from lerobot_autotraces.world.configuration_world import FORMATS, MOUNT_HEIGHT_M
 from lerobot_autotraces.world.scenes import FAMILIES
 
 from .social_nav_env import ENV_SETTING_RANGES, SocialNavEnv, check_env_settings

@@ -5,7 +5,7 @@ runs unchanged: the camera frame the converter would write for the same pose, an
 import numpy as np
 
 from lerobot_autotraces.dataset_contract import crop_and_resize, to_frame
-from lerobot_autotraces.world.export import format_camera
+from lerobot_autotraces.world.configuration_world import format_camera
 from lerobot_autotraces.world.render import Renderer
 from lerobot_autotraces.world.scenes import Scene
 

@@ -21,9 +21,7 @@ the suite writes (`owned_paths.remove_owned`), never a symbolic link.
 import hashlib
 import json
 import logging
-from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from lerobot.datasets import LeRobotDataset
@@ -33,7 +31,6 @@ from ..ceilings.ceiling_fit import CeilingFitConfig, SavedCeiling, is_ceiling, l
 from ..ceilings.privileged_ceiling import PRIVILEGED, fit_privileged_ceiling
 from ..ceilings.state_ceiling import CEILING, ceiling_predictor, fit_ceiling
 from ..cli import command
-from ..configuration_autotraces import SETTING_RANGES
 from ..dataset_contract import read_navigation_metadata
 from ..eval.baselines import BASELINES
 from ..eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
@@ -42,123 +39,22 @@ from ..eval.plots import plot_cases, plot_l2_against_horizon, plot_learning_curv
 from ..eval.predictors import PolicyPredictor, Predictor
 from ..eval.report import write_tables
 from ..utils.jsonl_log import write_atomic
-from ..utils.setting_ranges import Range, check_fields
-from ..world.synthetic_data import (
-    SyntheticDataSpec,
-    planned_scene_seeds,
-    prepare_synthetic_data,
-    recorded_scene_seeds,
-)
-from .claims import ClaimSpec, check_claim, check_claims, claims_table
+from ..utils.setting_ranges import check_fields
+from ..world.synthetic_data import planned_scene_seeds, prepare_synthetic_data, recorded_scene_seeds
+from .claims import check_claim, check_claims, claims_table
 from .closed_loop_suite import (
-    ClosedLoopSpec,
-    Families,
     check_closed_loop_spec,
     check_seeds_disjoint,
-    closed_loop_families,
     closed_loop_learning_curve,
     run_closed_loop,
 )
+from .configuration_suite import SUITE_RANGES, BenchmarkConfig, DatasetSpec, MethodSpec
 from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .training_runs import resolve_checkpoint_refs, run_files, samples_seen, saved_checkpoints, train_method
 
 logger = logging.getLogger(__name__)
 # The fitted baselines: trained on the suite's train_dataset, kept at their best validation_dataset point.
 CEILINGS = (CEILING, PRIVILEGED)
-
-# The range of each suite-wide size (a method's own are its commands').
-SUITE_RANGES: dict[str, Range] = {
-    "batch_size": Range(1, 4096, whole=True),
-    "max_samples": Range(1, 10_000_000, whole=True, optional=True),
-    "learning_curve_samples": Range(1, 10_000_000, whole=True, optional=True),
-    "learning_curve_horizon": SETTING_RANGES["max_horizon"],
-}
-
-
-@dataclass
-class DatasetSpec:
-    # Short name used in tables and folder names.
-    name: str
-    # Root of the LeRobotDataset.
-    root: str
-    # Repository id (any string for a local dataset).
-    repo_id: str = "local/dataset"
-
-
-@dataclass
-class MethodSpec:
-    # Name shown in tables and plots.
-    name: str
-    # A built-in baseline (constant_velocity, goal_line): nothing to train; or `state_ceiling`, the
-    # history-and-goal MLP fitted on train_dataset (best validation_dataset point, seconds on a CPU), or
-    # `privileged_ceiling`, the same MLP also fed the simulator's perception (autotraces-world data only).
-    baseline: str | None = None
-    # An existing checkpoint (directory or hub id): nothing to train.
-    checkpoint: str | None = None
-    # Arguments for stock lerobot-train (e.g. --policy.type=act ...); dataset and output are added.
-    # `{checkpoint:NAME}` stands for the last checkpoint of the suite's earlier method NAME.
-    train_args: list[str] = field(default_factory=list)
-    # False: a training stage other methods start from (e.g. stage 1), not evaluated itself.
-    evaluate: bool = True
-    # Evaluate every checkpoint the run saves on the validation set (--save_freq sets the points).
-    learning_curve: bool = False
-    # Horizons this method is evaluated at (None = the suite's); claims compare the common ones.
-    horizons: list[int] | None = None
-    # Policy config fields set when its checkpoints are evaluated (open loop, learning curves, closed loop),
-    # never in training, e.g. {noise_scheduler_type: DDIM, num_inference_steps: 10}; a field the
-    # checkpoint's config lacks is refused. A finished evaluation is reused only with the same overrides.
-    eval_policy_overrides: dict[str, Any] = field(default_factory=dict)
-
-
-@dataclass
-class BenchmarkConfig:
-    # Suite name.
-    name: str = "benchmark"
-    # Build the data from the synthetic world (train, val, a held-out split and a held-out scene family).
-    synthetic: SyntheticDataSpec | None = None
-    # Dataset every trained method learns from.
-    train_dataset: DatasetSpec | None = None
-    # Validation set of the learning curves (settings are chosen on it, never on a test set).
-    validation_dataset: DatasetSpec | None = None
-    # Test sets every method is evaluated on (cross-scene suites list other datasets here).
-    test_datasets: list[DatasetSpec] = field(default_factory=list)
-    # Methods of the suite.
-    methods: list[MethodSpec] = field(default_factory=list)
-    # Orderings to check on every test set (paired difference with a bootstrap over recordings).
-    claims: list[ClaimSpec] = field(default_factory=list)
-    # Where runs, evaluations and the combined report go.
-    output_dir: str = "outputs/benchmark"
-    # Horizons T.
-    horizons: list[int] = field(default_factory=lambda: [5, 8, 10])
-    # Evaluate at most this many samples per test set (None = all).
-    max_samples: int | None = None
-    # Horizon of the learning curves.
-    learning_curve_horizon: int = 10
-    # Validation samples per learning-curve point (None = all).
-    learning_curve_samples: int | None = None
-    # Evaluation batch size.
-    batch_size: int = 8
-    # Torch device for evaluation.
-    device: str = "cpu"
-    # Let checkpoints' backbones run their own modelling code when evaluated (never read from a checkpoint).
-    trust_remote_code: bool = False
-    # Also drive seeded episodes of the social-navigation environment with the methods and references.
-    closed_loop: ClosedLoopSpec | None = None
-
-    def closed_loop_families(self) -> Families | None:
-        """The families the closed-loop section runs (None without one)."""
-        if self.closed_loop is None:
-            return None
-        return closed_loop_families(self.closed_loop, self.synthetic)
-
-    def closed_loop_curve_methods(self) -> list[str]:
-        """Methods that drive closed-loop learning-curve episodes at every saved checkpoint."""
-        spec = self.closed_loop
-        if spec is None or not spec.learning_curve_episodes:
-            return []
-        if spec.learning_curve_methods is not None:
-            return list(spec.learning_curve_methods)
-        return [m.name for m in self.methods if m.learning_curve]
 
 
 def use_synthetic_data(cfg: BenchmarkConfig) -> None:

@@ -7,7 +7,8 @@ from the states a driver leads into), `synthetic_data` (a suite's recordings, co
 `sample_data` (`autotraces-sample-data`: a small dataset in the contract from analytic paths).
 """
 
-from .export import WorldConfig, generate
+from .configuration_world import WorldConfig
+from .export import generate
 from .render import Camera, Renderer
 from .scenes import FAMILIES, Scene, episode_scene, make_scene
 from .simulate import Episode, SimulationSettings, simulate

@@ -8,7 +8,6 @@ Each episode drives a chain of straight, left and right arcs; every frame shows 
 
 import logging
 import math
-from dataclasses import dataclass
 from pathlib import Path
 
 import cv2
@@ -28,48 +27,11 @@ from ..dataset_contract import (
     to_frame,
     write_navigation_metadata,
 )
-from ..utils.setting_ranges import Range, check_fields
+from .configuration_world import SampleDataConfig
 
 logger = logging.getLogger(__name__)
 # The sample renderer's camera, recorded in meta/navigation.json like a converter's.
 CAMERA = CameraModel(fx=80.0, fy=80.0, cx=IMAGE_SHAPE[1] / 2, cy=IMAGE_SHAPE[0] / 2, height_m=0.5)
-
-
-# The range of each option that sizes the dataset.
-SAMPLE_DATA_RANGES: dict[str, Range] = {
-    "episodes": Range(1, 100_000, whole=True),
-    "frames": Range(1, 100_000, whole=True),
-    "fps": Range(1, 1000, whole=True),
-    "history_length": Range(1, 64, whole=True),
-    "goal_horizon_s": Range(0, 3600),
-    "seed": Range(0, 2**63 - 1, whole=True),
-}
-
-
-@dataclass
-class SampleDataConfig:
-    # Folder to create (must not exist).
-    output_dir: Path
-    # Repository id stored in the dataset.
-    repo_id: str = "local/autotraces_sample"
-    # Number of episodes.
-    episodes: int = 8
-    # Frames per episode (one per second at fps 1); each drives one more pose, which ends the last motion.
-    frames: int = 40
-    # Frames per second (one waypoint per frame).
-    fps: int = 1
-    # Past waypoints in observation.state.
-    history_length: int = 8
-    # Goal this many seconds ahead, clamped to the episode end (a destination, not a prediction target).
-    goal_horizon_s: float = 30.0
-    # Random seed.
-    seed: int = 0
-    # Store frames as video (true) or images.
-    use_videos: bool = True
-
-    def __post_init__(self) -> None:
-        """Refuse, naming the option and its range, a value no dataset can be written with."""
-        check_fields(self, SAMPLE_DATA_RANGES, prefix="--")
 
 
 def arc_path(rng: np.random.Generator, frames: int, dt: float) -> np.ndarray:

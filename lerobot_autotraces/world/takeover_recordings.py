@@ -34,16 +34,8 @@ from ..cli import command
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
 from ..eval.closed_loop_drivers import REFERENCES, Driver, make_driver, stack_observations
 from ..eval.metrics import EvalError
-from ..utils.setting_ranges import Range, check_fields
-from .export import (
-    WorldConfig,
-    WorldError,
-    prepare_output,
-    recording_robot,
-    write_episodes,
-    write_manifest,
-    write_recording,
-)
+from .configuration_world import TAKEOVER_RANGES, TakeoverConfig, WorldError, recording_robot
+from .export import prepare_output, write_episodes, write_manifest, write_recording
 from .scenes import Scene, episode_scene
 from .simulate import Episode, SimulationStart, simulate
 
@@ -51,55 +43,15 @@ logger = logging.getLogger(__name__)
 
 # The random stream of the takeover times (the scene and the pedestrians have their own).
 TAKEOVER_STREAM = 7
-TAKEOVER_RANGES: dict[str, Range] = {
-    "takeover_min_s": Range(0.0, 3600.0),
-    "takeover_max_s": Range(0.0, 3600.0),
-    "backoff_s": Range(0.0, 600.0),
-    "lead_in_s": Range(0.0, 600.0),
-    "history_length": Range(1, 64, whole=True),
-}
 
 
-@dataclass
-class TakeoverConfig(WorldConfig):
-    # Who drives until the expert takes over: straight_to_goal, constant_velocity, a ceiling folder
-    # (autotraces-ceiling) or a LeRobot checkpoint (a folder or a Hub id).
-    driver: str = "straight_to_goal"
-    # The takeover comes at a time drawn uniformly from [takeover_min_s, takeover_max_s] (s) ...
-    takeover_min_s: float = 2.0
-    takeover_max_s: float = 20.0
-    # ... or this long before the driver's drive ended (a contact, the goal), if that is earlier (s).
-    backoff_s: float = 2.0
-    # The driver's last seconds before the takeover go into a SCAND bag's odometry ahead of the first
-    # image, which the converter reads as the first frames' history (at least history_length / fps).
-    lead_in_s: float = 10.0
-    # Past waypoints in the driver's state: its training data's history length.
-    history_length: int = 8
-    # Torch device of a checkpoint driver.
-    device: str = "cpu"
-    # Let a checkpoint driver run code from its Hub repository (off: only code installed here runs).
-    trust_remote_code: bool = False
-
-    def __post_init__(self) -> None:
-        super().__post_init__()
-        check_fields(self, TAKEOVER_RANGES, prefix="--", error=WorldError)
-        if self.recovery.start_offset_m or self.recovery.start_yaw_deg:
-            raise WorldError(
-                "--recovery.start_offset_m and --recovery.start_yaw_deg do not apply: each recording starts "
-                "at the driver's takeover state (--recovery.push_* still do)"
-            )
-        if self.takeover_min_s > self.takeover_max_s:
-            raise WorldError(
-                f"--takeover_min_s={self.takeover_min_s:g} is after --takeover_max_s={self.takeover_max_s:g}"
-            )
-
-    def env(self, family: str, index: int) -> AutoTracesSocialNavEnv:
-        """The closed-loop environment the driver drives in: the recording's scene family, robot and
-        format, with the history length the driver reads."""
-        robot = recording_robot(self, index)
-        return AutoTracesSocialNavEnv(
-            task=family, history_length=self.history_length, raw_format=self.format, robot=robot
-        )
+def driver_env(cfg: TakeoverConfig, family: str, index: int) -> AutoTracesSocialNavEnv:
+    """The closed-loop environment the driver drives in: the recording's scene family, robot and format,
+    with the history length the driver reads."""
+    robot = recording_robot(cfg, index)
+    return AutoTracesSocialNavEnv(
+        task=family, history_length=cfg.history_length, raw_format=cfg.format, robot=robot
+    )
 
 
 @dataclass(frozen=True)
@@ -118,7 +70,7 @@ class Takeover:
 
 def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: int) -> Takeover:
     """Let `driver` drive recording `index`'s scene until its takeover; the state the expert goes on from."""
-    env_cfg = cfg.env(scene.family, index)
+    env_cfg = driver_env(cfg, scene.family, index)
     env = SocialNavEnv(**env_cfg.gym_kwargs)
     planned_s = np.random.default_rng([cfg.seed, index, TAKEOVER_STREAM]).uniform(
         cfg.takeover_min_s, cfg.takeover_max_s
@@ -166,7 +118,9 @@ def takeover_episode(
 
 def _driver(cfg: TakeoverConfig) -> Driver:
     try:
-        return make_driver(cfg.driver, cfg.env(cfg.family_list[0], 0), cfg.device, cfg.trust_remote_code)
+        return make_driver(
+            cfg.driver, driver_env(cfg, cfg.family_list[0], 0), cfg.device, cfg.trust_remote_code
+        )
     except EvalError as err:
         raise WorldError(
             f"--driver={cfg.driver} is neither a reference ({', '.join(REFERENCES)}), a ceiling folder nor a "

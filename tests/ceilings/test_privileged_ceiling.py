@@ -23,7 +23,8 @@ from lerobot_autotraces.envs import SocialNavEnv
 from lerobot_autotraces.eval.configuration_eval import DatasetRef
 from lerobot_autotraces.eval.evaluate import main as eval_main
 from lerobot_autotraces.eval.metrics import EvalError
-from lerobot_autotraces.world.export import MANIFEST, WorldConfig, generate
+from lerobot_autotraces.world.configuration_world import WorldConfig
+from lerobot_autotraces.world.export import MANIFEST, generate
 from tests.fixtures import refusal
 
 pytestmark = pytest.mark.slow  # builds and converts a world

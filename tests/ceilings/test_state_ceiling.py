@@ -19,9 +19,11 @@ from lerobot_autotraces.envs import SocialNavEnv
 from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver
 from lerobot_autotraces.eval.evaluate import main as eval_main
 from lerobot_autotraces.eval.metrics import EvalError
-from lerobot_autotraces.suites.benchmark import BenchmarkConfig, run_benchmark
 from lerobot_autotraces.suites.benchmark import main as benchmark_main
-from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.suites.benchmark import run_benchmark
+from lerobot_autotraces.suites.configuration_suite import BenchmarkConfig
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.sample_data import write_sample_dataset
 from tests.fixtures import refusal
 
 

@@ -14,9 +14,10 @@ import pyarrow.parquet as pq
 import pytest
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, main, run
+from lerobot_autotraces.cot.annotate import main, run
 from lerobot_autotraces.cot.backends import GeometricConfig, OpenAIConfig
 from lerobot_autotraces.cot.cache import ResultCache
+from lerobot_autotraces.cot.configuration_annotate import AnnotateConfig, AnnotateDatasetConfig
 from lerobot_autotraces.cot.writer import rationale_row
 from lerobot_autotraces.prompting.rationale import load_rationale_table, rationale_of
 from lerobot_autotraces.utils.jsonl_log import JsonlLogError

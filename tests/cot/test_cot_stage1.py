@@ -14,7 +14,8 @@ from lerobot.processor import TransitionKey
 from lerobot.processor.converters import create_transition
 
 from lerobot_autotraces import AutoTracesPolicy
-from lerobot_autotraces.cot.annotate import AnnotateConfig, AnnotateDatasetConfig, run
+from lerobot_autotraces.cot.annotate import run
+from lerobot_autotraces.cot.configuration_annotate import AnnotateConfig, AnnotateDatasetConfig
 from lerobot_autotraces.processor_autotraces import RATIONALE_KEY, AutoTracesRationaleStep
 from lerobot_autotraces.prompting.rationale import load_rationale_table
 from tests.fixtures import inference_batch, lerobot_train

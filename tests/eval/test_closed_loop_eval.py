@@ -267,7 +267,7 @@ def test_several_tasks_each_run_their_own_block_into_their_folder_with_a_summary
 
 def _suite_families(**spec):
     from lerobot_autotraces.suites.closed_loop_suite import closed_loop_families
-    from lerobot_autotraces.world.synthetic_data import SyntheticDataSpec
+    from lerobot_autotraces.world.configuration_synthetic import SyntheticDataSpec
 
     synthetic = SyntheticDataSpec(families="corridor,plaza", held_out_family="office")
     return ClosedLoopSpec(**spec), closed_loop_families(ClosedLoopSpec(**spec), synthetic)
@@ -294,8 +294,8 @@ def test_a_suite_runs_every_trained_family_and_the_held_out_one_by_default():
 
 @pytest.mark.slow
 def test_the_suite_s_closed_loop_reports_each_family_apart_with_its_pairings(tmp_path):
-    from lerobot_autotraces.suites.benchmark import BenchmarkConfig
     from lerobot_autotraces.suites.closed_loop_suite import run_closed_loop
+    from lerobot_autotraces.suites.configuration_suite import BenchmarkConfig
 
     spec, families = _suite_families(
         tasks=["corridor", "office"], episodes=2, trained_episodes=1, episode_time_s=3, batch_size=2,
@@ -324,9 +324,10 @@ def test_the_suite_s_closed_loop_reports_each_family_apart_with_its_pairings(tmp
 
 
 def test_closed_loop_seeds_a_recording_was_made_with_are_refused_before_anything_runs(tmp_path):
-    from lerobot_autotraces.suites.benchmark import BenchmarkConfig, MethodSpec, run_benchmark
+    from lerobot_autotraces.suites.benchmark import run_benchmark
+    from lerobot_autotraces.suites.configuration_suite import BenchmarkConfig, MethodSpec
+    from lerobot_autotraces.world.configuration_synthetic import SyntheticDataSpec
     from lerobot_autotraces.world.scenes import corpus_scene_seed
-    from lerobot_autotraces.world.synthetic_data import SyntheticDataSpec
 
     synthetic = SyntheticDataSpec(families="corridor,plaza,street", episodes=4, held_out_episodes=2, seed=0)
     recorded = corpus_scene_seed(0, 2)  # the third recording of the training world: a `street` scene

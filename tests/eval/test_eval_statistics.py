@@ -31,8 +31,9 @@ from lerobot_autotraces.eval.metrics import (
     goal_in_targets,
     paired_difference,
 )
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
 from lerobot_autotraces.world.raw_writers import write_gnm_folder
-from lerobot_autotraces.world.sample_data import SampleDataConfig, write_sample_dataset
+from lerobot_autotraces.world.sample_data import write_sample_dataset
 from tests.fixtures import build, refusal
 
 BIN = Path(sys.executable).parent

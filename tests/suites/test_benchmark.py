@@ -8,9 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from lerobot_autotraces.suites.benchmark import BenchmarkConfig, DatasetSpec, MethodSpec, run_benchmark
+from lerobot_autotraces.suites.benchmark import run_benchmark
 from lerobot_autotraces.suites.claims import ClaimSpec
 from lerobot_autotraces.suites.closed_loop_suite import ClosedLoopSpec
+from lerobot_autotraces.suites.configuration_suite import BenchmarkConfig, DatasetSpec, MethodSpec
 from lerobot_autotraces.suites.training_runs import logged_step
 from tests.fixtures import TINY_ACT_ARGS, TRAIN_ARGS
 

@@ -19,13 +19,19 @@ from lerobot_autotraces.eval.configuration_eval import (
 )
 from lerobot_autotraces.eval.evaluate import check_closed_loop_options, check_options
 from lerobot_autotraces.eval.metrics import EvalError
-from lerobot_autotraces.suites.benchmark import SUITE_RANGES, BenchmarkConfig
 from lerobot_autotraces.suites.closed_loop_suite import SUITE_CLOSED_LOOP_RANGES, ClosedLoopSpec
+from lerobot_autotraces.suites.configuration_suite import SUITE_RANGES, BenchmarkConfig
 from lerobot_autotraces.utils.setting_ranges import Range
-from lerobot_autotraces.world.export import WORLD_RANGES, WorldConfig, WorldError
+from lerobot_autotraces.world.configuration_world import (
+    SAMPLE_DATA_RANGES,
+    TAKEOVER_RANGES,
+    WORLD_RANGES,
+    SampleDataConfig,
+    TakeoverConfig,
+    WorldConfig,
+    WorldError,
+)
 from lerobot_autotraces.world.recovery import RECOVERY_RANGES, RecoverySettings
-from lerobot_autotraces.world.sample_data import SAMPLE_DATA_RANGES, SampleDataConfig
-from lerobot_autotraces.world.takeover_recordings import TAKEOVER_RANGES, TakeoverConfig
 
 REPO = Path(__file__).resolve().parents[2]
 TABLES = {

@@ -3,7 +3,8 @@
 import numpy as np
 
 from lerobot_autotraces.dataset_contract import read_navigation_metadata
-from lerobot_autotraces.world.sample_data import SampleDataConfig, arc_path, write_sample_dataset
+from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.sample_data import arc_path, write_sample_dataset
 from tests.fixtures import assert_actions_reach_next_poses, episodes
 
 
