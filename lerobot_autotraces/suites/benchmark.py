@@ -311,7 +311,14 @@ def evaluate_method(
     for test in tests:
         out = _eval_root(cfg) / test.name / method.name
         key = _evaluation_key(
-            checkpoint, method.baseline, test, horizons, cfg.max_samples, overrides, None, fitted_on
+            checkpoint,
+            method.baseline,
+            test,
+            horizons,
+            cfg.max_samples,
+            overrides,
+            cfg.sensitivity_samples,
+            fitted_on,
         )
         unfinished = _finished_evaluation(out, key, method.name) is None
         if predictor is None and checkpoint is not None and unfinished:
@@ -331,6 +338,7 @@ def evaluate_method(
                 cfg.max_samples,
                 cfg,
                 overrides,
+                sensitivity_samples=cfg.sensitivity_samples,
                 fitted_on=fitted_on,
             )
         )

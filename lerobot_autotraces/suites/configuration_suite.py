@@ -15,6 +15,7 @@ SUITE_RANGES: dict[str, Range] = {
     "batch_size": Range(1, 4096, whole=True),
     "max_samples": Range(1, 10_000_000, whole=True, optional=True),
     "learning_curve_samples": Range(1, 10_000_000, whole=True, optional=True),
+    "sensitivity_samples": Range(0, 100_000, whole=True, optional=True),
     "learning_curve_horizon": SETTING_RANGES["max_horizon"],
 }
 
@@ -76,6 +77,9 @@ class BenchmarkConfig:
     horizons: list[int] = field(default_factory=lambda: [5, 8, 10])
     # Evaluate at most this many samples per test set (None = all).
     max_samples: int | None = None
+    # Samples per test set predicted again with the camera, history or goal withheld (None: autotraces-eval's
+    # default, 32; 0: none).
+    sensitivity_samples: int | None = None
     # Horizon of the learning curves.
     learning_curve_horizon: int = 10
     # Validation samples per learning-curve point (None = all).

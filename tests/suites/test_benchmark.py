@@ -234,3 +234,30 @@ def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
     os.utime(info, ns=(stamp + 10**9, stamp + 10**9))
     _, log = run(baseline="goal_line", max_samples=4)
     assert "dataset_fingerprint" in log
+
+
+@pytest.mark.slow
+def test_a_suite_s_sensitivity_samples_size_every_evaluation_and_decide_its_reuse(
+    sample_dataset_root, tmp_path, caplog
+):
+    """`sensitivity_samples` of a suite sizes each method's input-sensitivity pass (0: none), and an
+    evaluation made with another size is not reused."""
+    from lerobot_autotraces.suites.benchmark import evaluate_method
+
+    data = DatasetSpec(name="sample", root=sample_dataset_root, repo_id="local/sample")
+    method = MethodSpec(name="cv", baseline="constant_velocity")
+    cfg = BenchmarkConfig(
+        name="sens",
+        output_dir=str(tmp_path),
+        batch_size=4,
+        max_samples=6,
+        horizons=[5],
+        sensitivity_samples=2,
+    )
+    (metrics,) = evaluate_method(method, None, [data], cfg)
+    assert metrics["sensitivity"]["samples"] == 2
+    cfg.sensitivity_samples = 0
+    with caplog.at_level("INFO"):
+        (metrics,) = evaluate_method(method, None, [data], cfg)
+    assert metrics["sensitivity"] is None
+    assert "differs in sensitivity_samples" in caplog.text
