@@ -4,7 +4,10 @@
 
 Times one AutoTraces training step (forward + backward: PointEncoder inputs, PointHead L1, CE) against
 the plain backbone's forward + backward with the CE loss on the very same token sequence (same
-length, video and LoRA), so the difference is what the point modules cost.
+length, video and LoRA), so the difference is what the point modules cost. Each is also given as
+samples/s and tokens/s, with what the tokens are (video, padding, answer), and the AutoTraces step is
+timed a third time with the frame-feature cache off: that step encodes every frame as the plain one does,
+so it gives the point modules' overhead, and the cached one the cache's gain with a frozen tower.
 """
 
 import json
@@ -47,16 +50,45 @@ def autotraces_step(policy, batch) -> None:
     loss.backward()
 
 
-def interleaved(first, second, repeats: int) -> tuple[list[float], list[float]]:
-    """Seconds of `first` and `second` run alternately, so load changes hit both alike."""
-    first(), second()  # warm-up
-    times: tuple[list[float], list[float]] = ([], [])
+def interleaved(steps: list, repeats: int) -> list[list[float]]:
+    """Seconds of each step run in turn, round after round, so load changes hit all alike."""
+    for step in steps:  # warm-up (fills the frame-feature cache)
+        step()
+    times: list[list[float]] = [[] for _ in steps]
     for _ in range(repeats):
-        for fn, out in ((first, times[0]), (second, times[1])):
+        for step, out in zip(steps, times, strict=True):
             start = time.perf_counter()
-            fn()
+            step()
             out.append(time.perf_counter() - start)
     return times
+
+
+def without_frame_cache(policy, step):
+    """`step` with the frozen tower's frame-feature cache switched off (every frame encoded again)."""
+
+    def run() -> None:
+        cache, policy.model.frame_cache = policy.model.frame_cache, None
+        try:
+            step()
+        finally:
+            policy.model.frame_cache = cache
+
+    return run
+
+
+def token_counts(policy, inputs) -> dict[str, int]:
+    """What the step's tokens are: all of them, video placeholders, left padding, supervised answer."""
+    ids, mask = inputs["input_ids"], inputs["attention_mask"]
+    return {
+        "tokens": int(ids.numel()),
+        "video_tokens": int((ids == policy.model.backbone.video_token_id).sum()),
+        "padding_tokens": int((mask == 0).sum()),
+        "answer_tokens": int((inputs["labels"] != IGNORE_INDEX).sum()),
+    }
+
+
+def rates(seconds: float, batch_size: int, tokens: int) -> dict[str, float]:
+    return {"samples_per_s": batch_size / seconds, "tokens_per_s": tokens / seconds}
 
 
 @dataclass
@@ -80,25 +112,37 @@ def main(args: TrainingStepConfig) -> None:
     policy.train()
     batch = pre(lerobot_collate_fn([dataset[i] for i in range(5, 5 + args.batch_size)]))
     inputs = policy._model_inputs(batch)
-    full_s, plain_s = interleaved(
-        lambda: (policy.zero_grad(), autotraces_step(policy, batch)),
-        lambda: (policy.zero_grad(), plain_step(policy, inputs)),
+    full = lambda: (policy.zero_grad(), autotraces_step(policy, batch))  # noqa: E731
+    full_s, plain_s, uncached_s = interleaved(
+        [full, lambda: (policy.zero_grad(), plain_step(policy, inputs)), without_frame_cache(policy, full)],
         args.repeats,
     )
-    full, plain = statistics.median(full_s), statistics.median(plain_s)
-    pair_overheads = [f / p - 1.0 for f, p in zip(full_s, plain_s, strict=True)]
+    medians = {
+        name: statistics.median(t)
+        for name, t in (("full", full_s), ("plain", plain_s), ("uncached", uncached_s))
+    }
+    counts = token_counts(policy, inputs)
+    # Overhead of the point modules: the step that encodes every frame, as the plain backbone's does.
+    pair_overheads = [f / p - 1.0 for f, p in zip(uncached_s, plain_s, strict=True)]
     result = {
         "backbone": args.backbone,
         "machine": platform.processor() or platform.machine(),
         "threads": torch.get_num_threads(),
         "batch_size": args.batch_size,
         "sequence_length": int(inputs["input_ids"].shape[1]),
-        "autotraces_step_s": full,
-        "plain_backbone_step_s": plain,
-        "point_module_overhead": full / plain - 1.0,
+        "frozen_vision": not any(p.requires_grad for p in policy.model.backbone.vision_parameters),
+        **counts,
+        "autotraces_step_s": medians["full"],
+        "autotraces": rates(medians["full"], args.batch_size, counts["tokens"]),
+        "plain_backbone_step_s": medians["plain"],
+        "plain_backbone": rates(medians["plain"], args.batch_size, counts["tokens"]),
+        "autotraces_without_frame_cache_step_s": medians["uncached"],
+        "point_module_overhead": medians["uncached"] / medians["plain"] - 1.0,
         "point_module_overhead_per_pair": pair_overheads,
+        "frame_cache_saving": 1.0 - medians["full"] / medians["uncached"],
         "autotraces_steps_s": full_s,
         "plain_backbone_steps_s": plain_s,
+        "autotraces_without_frame_cache_steps_s": uncached_s,
     }
     Path(args.output).parent.mkdir(parents=True, exist_ok=True)
     Path(args.output).write_text(json.dumps(result, indent=2))
