@@ -230,6 +230,31 @@ def findings(results: dict[str, list[dict]], claims: dict[str, list[dict]]) -> l
     return lines
 
 
+def closed_loop_findings(summary: dict) -> list[str]:
+    """Per family, how many episodes each policy and reference ended at the goal, and first whether
+    `autotraces-point` reached it in any episode of a trained family."""
+
+    def reached(result: dict) -> tuple[int, int]:
+        success = result["metrics"]["success"]
+        return round((success["mean"] or 0.0) * success["n"]), success["n"]
+
+    tasks = summary["tasks"]
+    trained = [t for t in tasks if t in summary["trained_families"]]
+    point = [reached(tasks[t]["autotraces-point"]) for t in trained if "autotraces-point" in tasks[t]]
+    goals, episodes = sum(k for k, _ in point), sum(n for _, n in point)
+    lines = [
+        f"- Closed loop: `autotraces-point` reached the goal in {goals} of {episodes} episodes of the "
+        f"trained families{'' if goals else ' (in none)'}."
+    ]
+    for task, results in tasks.items():
+        kind = "trained on" if task in trained else "held out"
+        counts = ", ".join(
+            f"`{name}` {k} of {n}" for name, (k, n) in ((m, reached(r)) for m, r in results.items())
+        )
+        lines.append(f"- Closed loop, `{task}` ({kind}): episodes ending at the goal: {counts}.")
+    return lines
+
+
 def write_report(
     cfg: DemoConfig, scale: DemoScale, suite: BenchmarkConfig, results: dict, seconds: float
 ) -> Path:
@@ -251,6 +276,7 @@ def write_report(
         "## What the numbers show",
         "",
         *findings(results, claims),
+        *closed_loop_findings(summary["closed_loop"]),
         "",
         "These are short CPU runs on a synthetic world: they show the pipeline end to end and how the "
         "methods compare at this budget, not the paper's results on SCAND.",

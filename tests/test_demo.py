@@ -5,7 +5,44 @@ import json
 import pytest
 
 from lerobot_autotraces.configuration_demo import DemoConfig
-from lerobot_autotraces.demo import run
+from lerobot_autotraces.demo import closed_loop_findings, run
+
+
+def _closed_loop_run(successes: list[bool]) -> dict:
+    return {
+        "metrics": {"success": {"mean": sum(successes) / len(successes), "ci": None, "n": len(successes)}}
+    }
+
+
+def test_the_report_says_whether_point_reached_a_goal_where_it_was_trained():
+    summary = {
+        "trained_families": ["corridor", "plaza"],
+        "held_out_families": ["office"],
+        "tasks": {
+            "corridor": {
+                "autotraces-point": _closed_loop_run([True, False]),
+                "expert": _closed_loop_run([1, 1]),
+            },
+            "plaza": {
+                "autotraces-point": _closed_loop_run([False, False]),
+                "expert": _closed_loop_run([1, 0]),
+            },
+            "office": {"autotraces-point": _closed_loop_run([True] * 4), "expert": _closed_loop_run([1] * 4)},
+        },
+    }
+    lines = closed_loop_findings(summary)
+    # The held-out family's four goals are not counted for the trained families.
+    assert lines[0] == (
+        "- Closed loop: `autotraces-point` reached the goal in 1 of 4 episodes of the trained families."
+    )
+    assert (
+        "`corridor` (trained on): episodes ending at the goal: `autotraces-point` 1 of 2, `expert` 2 of 2"
+        in lines[1]
+    )
+    assert "`office` (held out)" in lines[3] and "`autotraces-point` 4 of 4" in lines[3]
+    for task in ("corridor", "plaza"):
+        summary["tasks"][task]["autotraces-point"] = _closed_loop_run([False, False])
+    assert closed_loop_findings(summary)[0].endswith("in 0 of 4 episodes of the trained families (in none).")
 
 
 @pytest.mark.slow
@@ -31,6 +68,7 @@ def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     # Closed loop: point, ACT and the references on the same seeded episodes of each trained family (1 in
     # quick mode) and of the held-out family (2), each paired with the references.
     assert "## Closed loop on the trained families and the held-out one" in text and "| expert |" in text
+    assert "- Closed loop: `autotraces-point` reached the goal in " in text
     assert "### `corridor` (trained on)" in text and "### `office` (held out, never trained on)" in text
     closed = saved["closed_loop"]
     assert closed["trained_families"] == ["corridor", "plaza", "street"]
