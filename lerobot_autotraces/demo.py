@@ -43,6 +43,9 @@ class DemoScale:
     act_steps: int
     video_frames: int
     eval_samples: int
+    # Of those, samples predicted again with the camera, history or goal withheld (the input sensitivity):
+    # each costs four more predictions, the text baseline's most of all.
+    sensitivity_samples: int
     # Peak learning rate of every AutoTraces run (the paper's 2e-5 / 2e-4 need far more steps).
     learning_rate: float
     # Closed loop: seeded episodes of the held-out family and each one's time limit (s).
@@ -56,9 +59,11 @@ class DemoScale:
 # digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2. The world, its splits and the
 # budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen, with the
 # random vision tower (`smollm2-scratch`) that recipe was chosen and measured with; the world-pretrained one
-# is compared with it on validation first (configs/benchmark/perception_validation.yaml).
-FULL = DemoScale("smollm2-scratch", 14, 3, 16, 100, 40, 100, 4, 24, 1e-3, 4, 120.0, 2)
-QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 1e-3, 2, 4.0, 1)
+# is compared with it on validation first (configs/benchmark/perception_validation.yaml). The input
+# sensitivity is measured on 8 of the 24 samples: on all 24 it was the evaluation's largest cost, four more
+# predictions of every sample at every T (BENCHMARKS.md, "Where the evaluation's time goes").
+FULL = DemoScale("smollm2-scratch", 14, 3, 16, 100, 40, 100, 4, 24, 8, 1e-3, 4, 120.0, 2)
+QUICK = DemoScale("tiny", 4, 2, 2, 4, 2, 4, 2, 8, 8, 1e-3, 2, 4.0, 1)
 # Closed loop in the demo: `point` and ACT re-plan every 5 s beside the references, on each trained family
 # (2 episodes each) and the held-out one (4). The text baseline
 # writes ~140 tokens per re-plan (minutes per episode on a CPU); it runs closed-loop in synthetic_cpu.
@@ -168,6 +173,7 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
         ],
         output_dir=str(cfg.output_dir),
         max_samples=scale.eval_samples,
+        sensitivity_samples=scale.sensitivity_samples,
         # One batch per horizon: a cached decoding step costs about the same for 1 or 24 samples on CPU.
         batch_size=scale.eval_samples,
         closed_loop=ClosedLoopSpec(
