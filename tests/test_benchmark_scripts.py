@@ -52,7 +52,13 @@ def test_training_step_benchmark_pairs_both_steps(tmp_path):
     _run("training_step.py", "--repeats=2", f"--output={out}")
     result = json.loads(out.read_text())
     assert len(result["autotraces_steps_s"]) == len(result["plain_backbone_steps_s"]) == 2
+    assert len(result["autotraces_without_frame_cache_steps_s"]) == 2
     assert result["sequence_length"] > 0 and result["autotraces_step_s"] > 0
+    assert result["tokens"] == result["batch_size"] * result["sequence_length"]
+    assert 0 < result["answer_tokens"] < result["tokens"] - result["video_tokens"] - result["padding_tokens"]
+    for step in ("autotraces", "plain_backbone"):
+        rate = result[step]
+        assert rate["tokens_per_s"] == pytest.approx(rate["samples_per_s"] * result["sequence_length"])
 
 
 @pytest.mark.slow
