@@ -32,7 +32,8 @@ HELD_OUT_FAMILY = "office"
 
 @dataclass(frozen=True)
 class DemoScale:
-    """How big each stage is; the full demo is sized to finish within 20 minutes on 2 CPU cores."""
+    """How big each stage is (the full demo's goal is 20 minutes on 2 CPU cores; BENCHMARKS.md says where
+    it stands)."""
 
     backbone: str
     train_episodes: int
@@ -55,8 +56,9 @@ class DemoScale:
     closed_loop_trained_episodes: int
 
 
-# Sized for 20 minutes on 2 cores. The `text` baseline's steps are longer (history and answers written as
-# digits): its 40 steps take ~3 min against ~4.5 min for stage 1 + stage 2. The world, its splits and the
+# Meant for 20 minutes on 2 cores; measured at 62.5 min on a machine 2x slower than a quiet one, half of it
+# the `text` baseline (history and answers written as digits): its 40 steps took 6.7 min against 11.4 min
+# for stage 1 + stage 2, its evaluation 25.5 min (BENCHMARKS.md, "Demo stages"). The world, its splits and the
 # budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen, with the
 # random vision tower (`smollm2-scratch`) that recipe was chosen and measured with; the world-pretrained one
 # is compared with it on validation first (configs/benchmark/perception_validation.yaml). The input
