@@ -117,10 +117,7 @@ def main(args: TrainingStepConfig) -> None:
         [full, lambda: (policy.zero_grad(), plain_step(policy, inputs)), without_frame_cache(policy, full)],
         args.repeats,
     )
-    medians = {
-        name: statistics.median(t)
-        for name, t in (("full", full_s), ("plain", plain_s), ("uncached", uncached_s))
-    }
+    full_median, plain_median, uncached_median = (statistics.median(t) for t in (full_s, plain_s, uncached_s))
     counts = token_counts(policy, inputs)
     # Overhead of the point modules: the step that encodes every frame, as the plain backbone's does.
     pair_overheads = [f / p - 1.0 for f, p in zip(uncached_s, plain_s, strict=True)]
@@ -132,14 +129,14 @@ def main(args: TrainingStepConfig) -> None:
         "sequence_length": int(inputs["input_ids"].shape[1]),
         "frozen_vision": not any(p.requires_grad for p in policy.model.backbone.vision_parameters),
         **counts,
-        "autotraces_step_s": medians["full"],
-        "autotraces": rates(medians["full"], args.batch_size, counts["tokens"]),
-        "plain_backbone_step_s": medians["plain"],
-        "plain_backbone": rates(medians["plain"], args.batch_size, counts["tokens"]),
-        "autotraces_without_frame_cache_step_s": medians["uncached"],
-        "point_module_overhead": medians["uncached"] / medians["plain"] - 1.0,
+        "autotraces_step_s": full_median,
+        "autotraces": rates(full_median, args.batch_size, counts["tokens"]),
+        "plain_backbone_step_s": plain_median,
+        "plain_backbone": rates(plain_median, args.batch_size, counts["tokens"]),
+        "autotraces_without_frame_cache_step_s": uncached_median,
+        "point_module_overhead": uncached_median / plain_median - 1.0,
         "point_module_overhead_per_pair": pair_overheads,
-        "frame_cache_saving": 1.0 - medians["full"] / medians["uncached"],
+        "frame_cache_saving": 1.0 - full_median / uncached_median,
         "autotraces_steps_s": full_s,
         "plain_backbone_steps_s": plain_s,
         "autotraces_without_frame_cache_steps_s": uncached_s,

@@ -256,9 +256,7 @@ def closed_loop_findings(summary: dict) -> list[str]:
     ]
     for task, results in tasks.items():
         kind = "trained on" if task in trained else "held out"
-        counts = ", ".join(
-            f"`{name}` {k} of {n}" for name, (k, n) in ((m, reached(r)) for m, r in results.items())
-        )
+        counts = ", ".join("`{}` {} of {}".format(name, *reached(r)) for name, r in results.items())
         lines.append(f"- Closed loop, `{task}` ({kind}): episodes ending at the goal: {counts}.")
     return lines
 
