@@ -48,7 +48,7 @@ from .closed_loop_suite import (
     closed_loop_learning_curve,
     run_closed_loop,
 )
-from .configuration_suite import SUITE_RANGES, BenchmarkConfig, DatasetSpec, MethodSpec
+from .configuration_suite import METHOD_RANGES, SUITE_RANGES, BenchmarkConfig, DatasetSpec, MethodSpec
 from .owned_paths import check_name, check_owned, check_unique_names, remove_owned
 from .training_runs import resolve_checkpoint_refs, run_files, samples_seen, saved_checkpoints, train_method
 
@@ -131,6 +131,7 @@ def check_suite(cfg: BenchmarkConfig) -> None:
                 f"choose another (taken: {sorted(SUITE_ENTRIES)})"
             )
     for method in cfg.methods:
+        check_fields(method, METHOD_RANGES, prefix=f"methods.{method.name}.")
         if method.baseline is not None and method.baseline not in (*BASELINES, *CEILINGS):
             raise ValueError(
                 f"method {method.name}: unknown baseline {method.baseline!r}; choose one of "
@@ -252,26 +253,17 @@ def _finished_evaluation(out: Path, key: dict, name: str) -> dict | None:
 def _evaluate_once(
     name: str,
     predictor: Predictor | None,
-    checkpoint: Path | None,
-    baseline: str | None,
+    key: dict,
     dataset: DatasetSpec,
     out: Path,
-    horizons: list[int],
-    max_samples: int | None,
     cfg: BenchmarkConfig,
-    overrides: dict | None = None,
     root: Path | None = None,
-    sensitivity_samples: int | None = None,
-    fitted_on: dict | None = None,
 ) -> dict:
-    """The metrics of one method on one dataset: reused when complete, else (re)computed (an incomplete
-    evaluation is removed first, only if it lies inside `root`, default the suite's eval/); the input
-    sensitivity on `sensitivity_samples` samples (None: autotraces-eval's default)."""
+    """The metrics of the evaluation `key` (`_evaluation_key`) describes: reused when complete, else
+    (re)computed (an incomplete evaluation is removed first, only if it lies inside `root`, default the
+    suite's eval/)."""
     root = _eval_root(cfg) if root is None else root
     check_owned(out, root)
-    key = _evaluation_key(
-        checkpoint, baseline, dataset, horizons, max_samples, overrides, sensitivity_samples, fitted_on
-    )
     finished = _finished_evaluation(out, key, name)
     if finished is not None:
         return finished
@@ -279,20 +271,20 @@ def _evaluate_once(
         logger.info("%s: re-running the evaluation in %s", name, out)
         remove_owned(out, root)
     eval_cfg = EvalConfig(
-        policy=PolicyRef(path=str(checkpoint) if checkpoint else None),
-        baseline=None if fitted_on else baseline,
+        policy=PolicyRef(path=key["checkpoint"]),
+        baseline=None if key["fitted_on"] else key["baseline"],
         dataset=DatasetRef(root=dataset.root, repo_id=dataset.repo_id),
         output_dir=str(out),
-        horizons=list(horizons),
-        max_samples=max_samples,
+        horizons=list(key["horizons"]),
+        max_samples=key["max_samples"],
         batch_size=cfg.batch_size,
         device=cfg.device,
         name=name,
         trust_remote_code=cfg.trust_remote_code,
-        policy_overrides=dict(overrides or {}),
+        policy_overrides=dict(key["policy_overrides"]),
     )
-    if sensitivity_samples is not None:
-        eval_cfg.sensitivity_samples = sensitivity_samples
+    if key["sensitivity_samples"] is not None:
+        eval_cfg.sensitivity_samples = key["sensitivity_samples"]
     metrics = evaluate(eval_cfg, predictor)
     write_atomic(out / EVALUATION_KEY, json.dumps(key, indent=2) + "\n")
     return metrics
@@ -305,20 +297,16 @@ def evaluate_method(
     predictor: Predictor | None = None
     horizons = list(method.horizons or cfg.horizons)
     overrides = method.eval_policy_overrides
+    sensitivity = method.sensitivity_samples
+    if sensitivity is None:
+        sensitivity = cfg.sensitivity_samples
     fitted_on = _ceiling_data(cfg) if method.baseline in CEILINGS else None
     ceiling: SavedCeiling | None = None
     results = []
     for test in tests:
         out = _eval_root(cfg) / test.name / method.name
         key = _evaluation_key(
-            checkpoint,
-            method.baseline,
-            test,
-            horizons,
-            cfg.max_samples,
-            overrides,
-            cfg.sensitivity_samples,
-            fitted_on,
+            checkpoint, method.baseline, test, horizons, cfg.max_samples, overrides, sensitivity, fitted_on
         )
         unfinished = _finished_evaluation(out, key, method.name) is None
         if predictor is None and checkpoint is not None and unfinished:
@@ -326,22 +314,7 @@ def evaluate_method(
         if method.baseline in CEILINGS and unfinished:  # the privileged one looks up each test set's frames
             ceiling = ceiling or load_ceiling(fitted_ceiling(method, cfg))
             predictor = ceiling_predictor(ceiling, DatasetRef(root=test.root, repo_id=test.repo_id))
-        results.append(
-            _evaluate_once(
-                method.name,
-                predictor,
-                checkpoint,
-                method.baseline,
-                test,
-                out,
-                horizons,
-                cfg.max_samples,
-                cfg,
-                overrides,
-                sensitivity_samples=cfg.sensitivity_samples,
-                fitted_on=fitted_on,
-            )
-        )
+        results.append(_evaluate_once(method.name, predictor, key, test, out, cfg))
     return results
 
 
@@ -383,19 +356,17 @@ def learning_curve(method: MethodSpec, run_dir: Path, cfg: BenchmarkConfig) -> l
     points = []
     for step, checkpoint in saved_checkpoints(run_dir):
         out = _curves_root(cfg) / method.name / f"{step:06d}"
-        metrics = _evaluate_once(
-            f"{method.name}@{step}",
-            None,
+        key = _evaluation_key(
             checkpoint,
             None,
             cfg.validation_dataset,
-            out,
             [cfg.learning_curve_horizon],
             cfg.learning_curve_samples,
-            cfg,
             method.eval_policy_overrides,
-            root=_curves_root(cfg),
             sensitivity_samples=0,  # a learning curve's points need L2 only
+        )
+        metrics = _evaluate_once(
+            f"{method.name}@{step}", None, key, cfg.validation_dataset, out, cfg, root=_curves_root(cfg)
         )
         row = metrics["horizons"][str(cfg.learning_curve_horizon)]
         spread = metrics.get("spread", {}).get(str(cfg.learning_curve_horizon), {})

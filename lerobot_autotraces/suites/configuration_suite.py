@@ -18,6 +18,8 @@ SUITE_RANGES: dict[str, Range] = {
     "sensitivity_samples": Range(0, 100_000, whole=True, optional=True),
     "learning_curve_horizon": SETTING_RANGES["max_horizon"],
 }
+# The range of each method's own size.
+METHOD_RANGES: dict[str, Range] = {"sensitivity_samples": SUITE_RANGES["sensitivity_samples"]}
 
 
 @dataclass
@@ -53,6 +55,9 @@ class MethodSpec:
     # never in training, e.g. {noise_scheduler_type: DDIM, num_inference_steps: 10}; a field the
     # checkpoint's config lacks is refused. A finished evaluation is reused only with the same overrides.
     eval_policy_overrides: dict[str, Any] = field(default_factory=dict)
+    # Its samples per test set predicted again with an input withheld (None: the suite's
+    # `sensitivity_samples`; 0: none), e.g. fewer for a method whose answers are long to generate.
+    sensitivity_samples: int | None = None
 
 
 @dataclass

@@ -207,7 +207,7 @@ def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
     or a rewritten dataset: evaluated again, and the log says which setting differs."""
     import shutil
 
-    from lerobot_autotraces.suites.benchmark import _evaluate_once
+    from lerobot_autotraces.suites.benchmark import _evaluate_once, _evaluation_key
 
     root = tmp_path / "data"
     shutil.copytree(sample_dataset_root, root)
@@ -218,7 +218,8 @@ def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
     def run(baseline="constant_velocity", max_samples=6):
         caplog.clear()
         with caplog.at_level("INFO"):
-            metrics = _evaluate_once("method", None, None, baseline, data, out, [5], max_samples, cfg)
+            key = _evaluation_key(None, baseline, data, [5], max_samples, None, None)
+            metrics = _evaluate_once("method", None, key, data, out, cfg)
         return metrics, caplog.text
 
     first, _ = run()
@@ -240,8 +241,8 @@ def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
 def test_a_suite_s_sensitivity_samples_size_every_evaluation_and_decide_its_reuse(
     sample_dataset_root, tmp_path, caplog
 ):
-    """`sensitivity_samples` of a suite sizes each method's input-sensitivity pass (0: none), and an
-    evaluation made with another size is not reused."""
+    """`sensitivity_samples` of a suite sizes each method's input-sensitivity pass (0: none) unless the
+    method sets its own, and an evaluation made with another size is not reused."""
     from lerobot_autotraces.suites.benchmark import evaluate_method
 
     data = DatasetSpec(name="sample", root=sample_dataset_root, repo_id="local/sample")
@@ -261,3 +262,6 @@ def test_a_suite_s_sensitivity_samples_size_every_evaluation_and_decide_its_reus
         (metrics,) = evaluate_method(method, None, [data], cfg)
     assert metrics["sensitivity"] is None
     assert "differs in sensitivity_samples" in caplog.text
+    method.sensitivity_samples = 3  # a method's own size wins over the suite's
+    (metrics,) = evaluate_method(method, None, [data], cfg)
+    assert metrics["sensitivity"]["samples"] == 3
