@@ -15,6 +15,8 @@ from .utils.setting_ranges import Range, check_fields
 
 logger = logging.getLogger(__name__)
 
+# How a question may give the history and the goal (`context_waypoints`).
+CONTEXT_WAYPOINTS = ("point", "text")
 DEFAULT_TASK = "Navigate to the goal while respecting the people around you."
 # Marks a setting that decides which weights exist and what they mean: an init_checkpoint must share it.
 MODULE_SETTING = {"module_setting": True}
@@ -95,8 +97,11 @@ class AutoTracesConfig(PreTrainedConfig):
     dataset_fps: float | None = None
     # Task text used when a sample carries none.
     default_task: str = DEFAULT_TASK
-    # Decimals of coordinates written as text (`text` mode).
+    # Decimals of coordinates written as text (`text` mode, or `context_waypoints=text`).
     text_decimals: int = 2
+    # How the question gives the history and the goal: `point` (`<point>` tokens read by the PointEncoder,
+    # the paper's) or `text` (coordinates the pretrained LM already reads; the answer stays `<point>`s).
+    context_waypoints: str = "point"
 
     # LoRA rank and alpha on the language model (paper: r = alpha = 32).
     lora_r: int = field(default=32, metadata=MODULE_SETTING)
@@ -210,6 +215,10 @@ class AutoTracesConfig(PreTrainedConfig):
         if self.stage not in (1, 2):
             raise ValueError(f"stage must be 1 (rationale) or 2 (trajectory), got {self.stage}.")
         trajectory_mode(self.trajectory_mode)  # refuses a name no mode has
+        if self.context_waypoints not in CONTEXT_WAYPOINTS:
+            raise ValueError(
+                f"context_waypoints must be one of {CONTEXT_WAYPOINTS}, got {self.context_waypoints!r}."
+            )
         low, high = self.train_horizon_range
         if not 1 <= low <= high <= self.max_horizon:
             raise ValueError(

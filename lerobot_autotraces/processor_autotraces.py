@@ -130,6 +130,7 @@ class AutoTracesPromptStep(PromptSettings, ProcessorStep):
             max_horizon=self.max_horizon,
             chat_template=video_chat_template(processor),
             decimals=self.text_decimals,
+            context_waypoints=self.context_waypoints,
         )
 
     @property

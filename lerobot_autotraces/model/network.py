@@ -121,7 +121,9 @@ class AutoTracesNetwork(nn.Module):
     def _freeze_what_this_stage_never_uses(self) -> None:
         """No gradient ever reaches these here: frozen, they get no optimizer state and no DDP bucket."""
         mode, stage = self.trajectory_mode, self.config.stage
-        self.point_encoder.requires_grad_(mode.feeds_points)
+        # Stage 1 feeds no answer: the PointEncoder trains there only when it also reads the context.
+        feeds_context = self.config.context_waypoints == "point"
+        self.point_encoder.requires_grad_(mode.feeds_points and (stage == 2 or feeds_context))
         self.point_head.requires_grad_(mode.feeds_points and stage == 2)
         self.point_query.requires_grad_(mode.uses_point_query)
         if stage == 2 and not mode.learns_answer_tokens:  # nothing for the text head to learn

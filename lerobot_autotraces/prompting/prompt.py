@@ -9,6 +9,7 @@ from transformers import PreTrainedTokenizerBase
 from ..model.point_modules import answer_point_times
 from ..model.tokenization import TrajectoryTokenIds
 from .chat_format import LLAVA_NEXT_VIDEO_TEMPLATE, render_question
+from .text_trajectory import format_point
 from .trajectory_modes import TrajectoryAnswer, TrajectoryMode
 
 IGNORE_INDEX = -100
@@ -53,10 +54,22 @@ class PromptBuilder:
     # Jinja chat template the question is rendered with (chat_format.video_chat_template).
     chat_template: str = LLAVA_NEXT_VIDEO_TEMPLATE
     decimals: int = 2
+    # History and goal as the mode writes them (`point`) or as coordinates in text (`text`).
+    context_waypoints: str = "point"
+
+    @property
+    def feeds_context_points(self) -> bool:
+        """Whether the history and the goal enter as `<point>` embeddings of the PointEncoder."""
+        return self.mode.feeds_points and self.context_waypoints == "point"
+
+    def _context_text(self, points: Tensor) -> str:
+        if self.context_waypoints == "text":
+            return ", ".join(format_point(p, self.decimals) for p in points)
+        return self.mode.points_text(points, self.decimals)
 
     def _question(self, task: str, history: Tensor, goal: Tensor, request: str) -> str:
-        history_text = self.mode.points_text(history, self.decimals)
-        goal_text = self.mode.points_text(goal[None], self.decimals)
+        history_text = self._context_text(history)
+        goal_text = self._context_text(goal[None])
         text = (
             f"{task}\n"
             f"The video has {self.video_frames} frames at {self.video_fps:g} fps and ends now.\n"
@@ -103,7 +116,7 @@ class PromptBuilder:
         else:
             request = self.trajectory_request(self.mode.requested_horizon(horizon, self.max_horizon))
         prompt = self._prompt_ids(self._question(task, history, goal, request))
-        known_points = [*history, goal] if self.mode.feeds_points else []
+        known_points = [*history, goal] if self.feeds_context_points else []
         trajectory = self._answer(future, rationale, stage) or TrajectoryAnswer([])
         answer = trajectory.ids
         input_ids = prompt + answer
@@ -116,6 +129,8 @@ class PromptBuilder:
         point_targets = torch.zeros(length, 2)
         target_mask = torch.zeros(length, dtype=torch.bool)
         times, times_known = self._point_times(len(history), len(trajectory.fed_points))
+        if not known_points:  # only the answer's points are fed
+            times, times_known = times[len(history) + 1 :], times_known[len(history) + 1 :]
         point_times = torch.zeros(length, 2)
         point_times_known = torch.zeros(length, 2, dtype=torch.bool)
         fed = known_points + trajectory.fed_points

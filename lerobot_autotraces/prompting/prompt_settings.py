@@ -37,6 +37,8 @@ class PromptSettings:
     waypoint_spacing_s: float = 1.0
     # Decimals of coordinates written as text.
     text_decimals: int = 2
+    # History and goal as `<point>` tokens (`point`) or as coordinates in text (`text`).
+    context_waypoints: str = "point"
     # Task line of a sample that names none.
     default_task: str = ""
 

@@ -13,8 +13,9 @@ GOAL = torch.tensor([6.0, -1.5])
 FUTURE = torch.tensor([[0.4, 0.0], [0.8, 0.1], [1.2, 0.25]])
 
 
-def _builder(mode: str):
-    return make_prompt_step(tiny_config(trajectory_mode=mode, history_length=len(HISTORY))).builder
+def _builder(mode: str, **overrides):
+    config = tiny_config(trajectory_mode=mode, history_length=len(HISTORY), **overrides)
+    return make_prompt_step(config).builder
 
 
 def _positions(encoded, token_id):
@@ -35,6 +36,29 @@ def test_point_answers_feed_each_waypoint_and_learn_it_one_step_early():
     answer = points[len(HISTORY) + 1 :]
     assert encoded.target_mask.nonzero().flatten().tolist() == [p - 1 for p in answer]
     assert torch.equal(encoded.point_targets[encoded.target_mask], FUTURE)
+
+
+def test_a_text_context_writes_history_and_goal_as_coordinates_and_feeds_only_the_answer():
+    builder = _builder("point", context_waypoints="text")
+    ids = builder.token_ids
+    encoded = builder.encode(HISTORY, GOAL, "go", len(FUTURE), future=FUTURE)
+    question = builder.tokenizer.decode(encoded.input_ids)
+    assert "(-0.80, 0.00), (-0.40, 0.05)" in question and "Goal: (6.00, -1.50)" in question
+    points = _positions(encoded, ids.point)
+    assert len(points) == len(FUTURE)  # the answer's only
+    assert torch.equal(encoded.point_values[points], FUTURE)
+    assert encoded.point_input_mask.nonzero().flatten().tolist() == points
+    # Each fed answer point keeps its own step and countdown, as with a `<point>` context.
+    steps = torch.arange(1, len(FUTURE) + 1, dtype=torch.float)
+    assert torch.equal(encoded.point_times[points], torch.stack([steps, len(FUTURE) - steps], dim=-1))
+    assert encoded.point_times_known[points].all()
+    assert encoded.target_mask.nonzero().flatten().tolist() == [p - 1 for p in points]
+
+
+def test_an_unknown_context_format_is_refused():
+    refusal = r"context_waypoints must be one of \('point', 'text'\), got 'digits'"
+    with pytest.raises(ValueError, match=refusal):
+        tiny_config(context_waypoints="digits")
 
 
 def test_text_answers_are_written_coordinates_with_no_point_token():

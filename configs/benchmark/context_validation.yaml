@@ -1,0 +1,51 @@
+# How the question gives the robot's history and goal, chosen on the demo's VALIDATION split only (the test
+# splits are never read here): as `<point>` tokens the PointEncoder embeds (the paper's prompt) against
+# coordinates written as text, which the pretrained language model already reads (the answer stays
+# `<point>` tokens in both). At the demo's budget the `<point>` context is ignored (its answer moves 2 cm
+# when the history is withheld) while the text baseline, which reads the same numbers as text, follows it.
+# Everything else is the library default (world-pretrained frozen tower, plain teacher forcing) with the
+# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 30 min on 2 cores.
+#   autotraces-benchmark --config_path=configs/benchmark/context_validation.yaml
+name: context_validation
+output_dir: outputs/context_validation
+synthetic: {families: "corridor,plaza,street", episodes: 14, held_out_family: office, held_out_episodes: 3,
+            test_fraction: 0.25, val_fraction: 0.15, seed: 0, workers: 2}
+test_datasets:
+  - {name: val, root: outputs/context_validation/data/scenes/val, repo_id: context_validation/val}
+horizons: [5, 8, 10]
+max_samples: 48
+learning_curve_horizon: 10
+learning_curve_samples: 48
+batch_size: 24
+device: cpu
+methods:
+  - name: stage1-point-context
+    evaluate: false
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.optimizer_lr=0.001, --steps=16, --save_freq=16, --batch_size=2, --num_workers=0,
+                 --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: stage1-text-context
+    evaluate: false
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.context_waypoints=text, --policy.optimizer_lr=0.001, --steps=16, --save_freq=16,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-context-point
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-context}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-context-text
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-text-context}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: constant_velocity
+    baseline: constant_velocity
+  - name: state_ceiling                # history and goal only, fitted on the train split (README)
+    baseline: state_ceiling
+claims:
+  - {better: point-context-text, worse: point-context-point, metric: L2, source: context as text}
+  - {better: point-context-text, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: point-context-text, worse: state_ceiling, metric: L2, source: what history and goal allow}
