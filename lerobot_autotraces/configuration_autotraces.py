@@ -145,7 +145,8 @@ class AutoTracesConfig(PreTrainedConfig):
     # so the LLM closes an answer after exactly T points; False = the paper's coordinates-only encoder.
     point_time_encoding: bool = field(default=True, metadata=MODULE_SETTING)
     # What the PointEncoder reads and the PointHead regresses: `metres` (raw), `normalized` (divided by
-    # the dataset's waypoint scale, saved with the checkpoint) or `increments` (the head regresses steps).
+    # the dataset's waypoint scale, saved with the checkpoint), `increments` (the head regresses steps) or
+    # `velocity_residual` (the head regresses each waypoint's offset from constant velocity).
     point_coordinates: str = field(default="metres", metadata=MODULE_SETTING)
     # Hidden width of the PointEncoder MLP.
     point_encoder_hidden: int = field(default=1024, metadata=MODULE_SETTING)

@@ -41,10 +41,11 @@ def generate(
     logits: Callable[[Tensor], Tensor],
     embed: Callable[[Tensor], Tensor],
     point_encoder: Callable[[Tensor, Tensor, Tensor], Tensor],
-    point_head: Callable[[Tensor, Tensor], Tensor],
+    point_head: Callable[[Tensor, Tensor, Tensor], Tensor],
     inputs_embeds: Tensor,
     attention_mask: Tensor,
     horizons: Tensor,
+    previous_waypoint: Tensor,
     token_ids: TrajectoryTokenIds,
     eos_token_id: int,
     banned_token_ids: list[int],
@@ -54,8 +55,9 @@ def generate(
     """Prefill once on a left-padded batch, then one cached step per token until EOS or the cap.
 
     `horizons` are the requested T per sample: each fed-back point carries its step and countdown.
-    `point_head(hidden, previous)` gives a waypoint in metres from the hidden state and the sample's
-    previous answer waypoint (the origin before the first); `point_encoder` reads metres.
+    `point_head(hidden, previous, before_previous)` gives a waypoint in metres from the hidden state and
+    the sample's two answer waypoints before it (before the first: the origin and `previous_waypoint`, the
+    robot's waypoint at t-1); `point_encoder` reads metres.
     """
     batch_size = inputs_embeds.shape[0]
     device = inputs_embeds.device
@@ -73,6 +75,7 @@ def generate(
     horizons = horizons.to(device)
     points_so_far = torch.zeros(batch_size, dtype=torch.long, device=device)
     previous = torch.zeros(batch_size, 2, device=device)
+    before_previous = previous_waypoint.to(previous)
     steps = 0
     for step in range(max_new_tokens):
         step_logits = logits(last_hidden).float()
@@ -83,13 +86,14 @@ def generate(
         steps = step + 1
         if allow_points:  # the head runs for the whole batch: cheaper than asking the host who needs it
             is_point = (next_token == token_ids.point) & ~finished
-            xy = point_head(last_hidden, previous).to(previous)
+            xy = point_head(last_hidden, previous, before_previous).to(previous)
             step_points[:, step] = xy
         finished = finished | (next_token == eos_token_id)
         if bool(finished.all()):
             break
         step_embeds = embed(next_token[:, None])
         if allow_points:
+            before_previous = torch.where(is_point[:, None], previous, before_previous)
             previous = torch.where(is_point[:, None], xy, previous)
             points_so_far = points_so_far + is_point.long()
             times, known = answer_point_times(points_so_far, horizons)

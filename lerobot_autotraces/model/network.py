@@ -17,7 +17,7 @@ from ..prompting.trajectory_modes import trajectory_mode
 from .frame_features import FrameFeatureCache
 from .generation import GeneratedSequences, TrajectoryPrediction, generate
 from .inference_speedups import convert_for_inference, lossy_options
-from .point_coordinates import PointCoordinates, previous_in_row, waypoint_scale
+from .point_coordinates import PointCoordinates, before_previous_in_row, previous_in_row, waypoint_scale
 from .point_modules import PointEncoder, PointHead
 from .tokenization import add_trajectory_tokens, fit_embeddings_to_tokenizer
 
@@ -271,9 +271,11 @@ class AutoTracesNetwork(nn.Module):
         if self.config.stage == 2 and bool(target_mask.any()):
             targets = inputs["point_targets"][target_mask].float()
             rows = target_mask.nonzero()[:, 0]
-            # Teacher forcing: the waypoint before each target is the ground truth's.
+            # Teacher forcing: the waypoints before each target are the ground truth's.
             predicted = self.point_coordinates.to_metres(
-                self.point_head(hidden[target_mask]), previous_in_row(targets, rows)
+                self.point_head(hidden[target_mask]),
+                previous_in_row(targets, rows),
+                before_previous_in_row(targets, rows, inputs["previous_waypoint"]),
             )
             point_l1 = (predicted - targets).abs().sum(-1)
             per_sample_l1 = per_sample_l1.index_add(0, rows, point_l1) / target_mask.sum(1).clamp(min=1)
@@ -312,6 +314,7 @@ class AutoTracesNetwork(nn.Module):
             inputs_embeds=self.input_embeddings(inputs),
             attention_mask=inputs["attention_mask"],
             horizons=inputs["horizon"],
+            previous_waypoint=inputs["previous_waypoint"],
             token_ids=self.token_ids,
             eos_token_id=self.tokenizer.eos_token_id,
             banned_token_ids=self._banned_tokens(),
@@ -322,8 +325,8 @@ class AutoTracesNetwork(nn.Module):
     def _encode_metres(self, points: Tensor, times: Tensor, times_known: Tensor) -> Tensor:
         return self.point_encoder(self.point_coordinates.encoder_input(points), times, times_known)
 
-    def _decode_metres(self, hidden: Tensor, previous: Tensor) -> Tensor:
-        return self.point_coordinates.to_metres(self.point_head(hidden), previous)
+    def _decode_metres(self, hidden: Tensor, previous: Tensor, before_previous: Tensor) -> Tensor:
+        return self.point_coordinates.to_metres(self.point_head(hidden), previous, before_previous)
 
     @torch.no_grad()
     def predict_trajectory(self, inputs: dict[str, Tensor]) -> TrajectoryPrediction:

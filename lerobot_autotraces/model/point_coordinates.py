@@ -5,7 +5,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor, nn
 
-POINT_COORDINATES = ("metres", "normalized", "increments")
+POINT_COORDINATES = ("metres", "normalized", "increments", "velocity_residual")
 
 
 def waypoint_scale(state_stats: dict[str, Tensor] | None, history_length: int) -> Tensor:
@@ -22,18 +22,31 @@ def waypoint_scale(state_stats: dict[str, Tensor] | None, history_length: int) -
     return torch.where(torch.isfinite(rms) & (rms > 1e-3), rms, torch.ones(2))
 
 
+def _first_in_row(rows: Tensor) -> Tensor:
+    first = torch.ones_like(rows, dtype=torch.bool)
+    first[1:] = rows[1:] != rows[:-1]
+    return first
+
+
 def previous_in_row(points: Tensor, rows: Tensor) -> Tensor:
     """For points listed row by row in order, the point before each in its row (the origin for the first)."""
     previous = torch.roll(points, 1, dims=0)
-    first = torch.ones_like(rows, dtype=torch.bool)
-    first[1:] = rows[1:] != rows[:-1]
-    return torch.where(first[:, None], torch.zeros_like(previous), previous)
+    return torch.where(_first_in_row(rows)[:, None], torch.zeros_like(previous), previous)
+
+
+def before_previous_in_row(points: Tensor, rows: Tensor, before_first: Tensor) -> Tensor:
+    """The point two before each in its row: `before_first[row]` (the robot's waypoint at t-1) for the
+    first, the origin (the robot at t) for the second."""
+    before = previous_in_row(previous_in_row(points, rows), rows)
+    return torch.where(_first_in_row(rows)[:, None], before_first[rows].to(before), before)
 
 
 class PointCoordinates(nn.Module):
     """`metres`: both sides in metres. `normalized`: divided by the dataset's waypoint scale, which is
     saved with the checkpoint. `increments`: the head regresses each waypoint's step from the previous
-    one (the first from the robot at t); the encoder still reads positions, which tell it where it is.
+    one (the first from the robot at t). `velocity_residual`: the head regresses each waypoint's offset
+    from constant velocity, the step before it repeated (the first repeats the step from t-1 to t), so an
+    untrained head already extrapolates the history. The encoder always reads positions.
     """
 
     def __init__(self, mode: str, scale: Tensor | None = None):
@@ -47,16 +60,24 @@ class PointCoordinates(nn.Module):
         """Metric waypoints -> what the PointEncoder reads."""
         return points / self.scale.to(points) if self.mode == "normalized" else points
 
-    def to_metres(self, head_output: Tensor, previous: Tensor) -> Tensor:
-        """PointHead output -> the waypoint in metres; `previous` is the waypoint before it (metres)."""
+    def to_metres(self, head_output: Tensor, previous: Tensor, before_previous: Tensor) -> Tensor:
+        """PointHead output -> the waypoint in metres, from the two waypoints before it (metres)."""
         if self.mode == "normalized":
             return head_output * self.scale.to(head_output)
         if self.mode == "increments":
             return previous + head_output
+        if self.mode == "velocity_residual":
+            return 2 * previous - before_previous + head_output
         return head_output
 
-    def cumulative_to_metres(self, head_outputs: Tensor) -> Tensor:
-        """(B, T, 2) outputs of one pass (`fixed` mode) -> (B, T, 2) waypoints in metres."""
-        if self.mode == "increments":
-            return head_outputs.cumsum(dim=1)
-        return self.to_metres(head_outputs, torch.zeros_like(head_outputs))
+    def cumulative_to_metres(self, head_outputs: Tensor, previous_waypoint: Tensor) -> Tensor:
+        """(B, T, 2) outputs of one pass (`fixed` mode) -> (B, T, 2) waypoints in metres;
+        `previous_waypoint` (B, 2) is the robot's at t-1."""
+        previous = torch.zeros_like(head_outputs[:, 0])
+        before = previous_waypoint.to(previous)
+        points = []
+        for output in head_outputs.unbind(dim=1):
+            point = self.to_metres(output, previous, before)
+            points.append(point)
+            previous, before = point, previous
+        return torch.stack(points, dim=1)

@@ -34,6 +34,8 @@ class EncodedPrompt:
     point_targets: Tensor
     target_mask: Tensor
     horizon: int
+    # (2,) the robot's waypoint one step before t (the history's last), where constant velocity starts.
+    previous_waypoint: Tensor
 
 
 @dataclass
@@ -153,6 +155,7 @@ class PromptBuilder:
             point_targets,
             target_mask,
             horizon,
+            history[-1].clone(),
         )
 
     @staticmethod
@@ -185,6 +188,7 @@ class PromptBuilder:
             "point_targets": torch.zeros(len(samples), length, 2),
             "target_mask": torch.zeros(len(samples), length, dtype=torch.bool),
             "horizon": torch.tensor([s.horizon for s in samples], dtype=torch.long),
+            "previous_waypoint": torch.stack([s.previous_waypoint for s in samples]).float(),
         }
         for row, s in enumerate(samples):
             start = length - len(s.input_ids)

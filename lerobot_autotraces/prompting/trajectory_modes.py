@@ -202,7 +202,7 @@ class FixedMode(TrajectoryMode):
         hidden = network.hidden_states(inputs)
         placeholders = (inputs["input_ids"] == network.token_ids.point) & ~inputs["point_input_mask"]
         outputs = network.point_head(hidden[placeholders]).reshape(hidden.shape[0], -1, 2)
-        points = network.point_coordinates.cumulative_to_metres(outputs).cpu()
+        points = network.point_coordinates.cumulative_to_metres(outputs, inputs["previous_waypoint"]).cpu()
         # The answer always holds max_horizon points: it has exactly T (IEAcc) only when T is that long.
         executed = horizons == points.shape[1]
         # Nothing is generated: TPR is 0, as for every method that writes no tokens.
