@@ -3,8 +3,10 @@
 # coordinates written as text, which the pretrained language model already reads (the answer stays
 # `<point>` tokens in both). At the demo's budget the `<point>` context is ignored (its answer moves 2 cm
 # when the history is withheld) while the text baseline, which reads the same numbers as text, follows it.
+# Then, from the same stage 1, the answer decoded as offsets from constant velocity
+# (`point_coordinates=velocity_residual`): the history reaches the answer through the decoder itself.
 # Everything else is the library default (world-pretrained frozen tower, plain teacher forcing) with the
-# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 30 min on 2 cores.
+# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 40 min on 2 cores.
 #   autotraces-benchmark --config_path=configs/benchmark/context_validation.yaml
 name: context_validation
 output_dir: outputs/context_validation
@@ -41,11 +43,20 @@ methods:
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
                  --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-velocity-residual
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-context}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.point_coordinates=velocity_residual,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
     baseline: state_ceiling
 claims:
+  - {better: point-velocity-residual, worse: point-context-point, metric: L2, source: velocity residuals}
+  - {better: point-velocity-residual, worse: constant_velocity, metric: L2, source: baseline}
   - {better: point-context-text, worse: point-context-point, metric: L2, source: context as text}
   - {better: point-context-text, worse: constant_velocity, metric: L2, source: baseline}
   - {better: point-context-text, worse: state_ceiling, metric: L2, source: what history and goal allow}
