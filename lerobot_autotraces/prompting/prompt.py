@@ -9,8 +9,7 @@ from transformers import PreTrainedTokenizerBase
 from ..model.point_modules import answer_point_times
 from ..model.tokenization import TrajectoryTokenIds
 from .chat_format import LLAVA_NEXT_VIDEO_TEMPLATE, render_question
-from .text_trajectory import format_point
-from .trajectory_modes import TrajectoryAnswer, TrajectoryMode
+from .trajectory_modes import TrajectoryAnswer, TrajectoryMode, trajectory_mode
 
 IGNORE_INDEX = -100
 RATIONALE_REQUEST = "Describe the obstacles, people and free space, then the action the robot should take."
@@ -65,9 +64,8 @@ class PromptBuilder:
         return self.mode.feeds_points and self.context_waypoints == "point"
 
     def _context_text(self, points: Tensor) -> str:
-        if self.context_waypoints == "text":
-            return ", ".join(format_point(p, self.decimals) for p in points)
-        return self.mode.points_text(points, self.decimals)
+        writer = trajectory_mode("text") if self.context_waypoints == "text" else self.mode
+        return writer.points_text(points, self.decimals)
 
     def _question(self, task: str, history: Tensor, goal: Tensor, request: str) -> str:
         history_text = self._context_text(history)
