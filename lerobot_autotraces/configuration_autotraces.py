@@ -31,6 +31,7 @@ SETTING_RANGES: dict[str, Range] = {
     "video_frames": Range(1, 64, whole=True),
     "video_frame_stride": Range(1, 100, whole=True),
     "text_decimals": Range(0, 6, whole=True),
+    "answer_opening_waypoints": Range(0, 64, whole=True),
     "lora_r": Range(1, 1024, whole=True),
     "lora_alpha": Range(1, 4096),
     "lora_dropout": Range(0.0, 1.0),
@@ -102,6 +103,10 @@ class AutoTracesConfig(PreTrainedConfig):
     # How the question gives the history and the goal: `point` (`<point>` tokens read by the PointEncoder,
     # the paper's) or `text` (coordinates the pretrained LM already reads; the answer stays `<point>`s).
     context_waypoints: str = "point"
+    # History waypoints (the last ones) the `point` answer opens with, fed again as `<point>`s right after
+    # `<point_start>`, so its first waypoint is decoded, as every later one is, from the state of a fed
+    # point of the robot's own motion; inference writes the same opening. 0 = the paper's answer.
+    answer_opening_waypoints: int = 0
 
     # LoRA rank and alpha on the language model (paper: r = alpha = 32).
     lora_r: int = field(default=32, metadata=MODULE_SETTING)
@@ -219,6 +224,13 @@ class AutoTracesConfig(PreTrainedConfig):
         if self.context_waypoints not in CONTEXT_WAYPOINTS:
             raise ValueError(
                 f"context_waypoints must be one of {CONTEXT_WAYPOINTS}, got {self.context_waypoints!r}."
+            )
+        opening = self.answer_opening_waypoints
+        opens = trajectory_mode(self.trajectory_mode).opens_with_history
+        if opening and (opening > self.history_length or not opens):
+            raise ValueError(
+                f"answer_opening_waypoints={opening} needs trajectory_mode=point and at most history_length="
+                f"{self.history_length} waypoints (trajectory_mode={self.trajectory_mode!r})."
             )
         low, high = self.train_horizon_range
         if not 1 <= low <= high <= self.max_horizon:

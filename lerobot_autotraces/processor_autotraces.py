@@ -131,6 +131,7 @@ class AutoTracesPromptStep(PromptSettings, ProcessorStep):
             chat_template=video_chat_template(processor),
             decimals=self.text_decimals,
             context_waypoints=self.context_waypoints,
+            answer_opening_waypoints=self.answer_opening_waypoints,
         )
 
     @property

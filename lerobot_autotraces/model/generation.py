@@ -134,6 +134,10 @@ def hold_last(points: list[Tensor], horizon: int) -> Tensor:
     return out
 
 
-def point_answer_executed(tokens: list[int], horizon: int, token_ids: TrajectoryTokenIds, eos: int) -> bool:
-    """Well formed means exactly `<point_start> <point>*T <point_end> EOS`."""
-    return tokens == [token_ids.start] + [token_ids.point] * horizon + [token_ids.end, eos]
+def point_answer_executed(
+    tokens: list[int], horizon: int, token_ids: TrajectoryTokenIds, eos: int, opened: bool = False
+) -> bool:
+    """Well formed means exactly `<point_start> <point>*T <point_end> EOS`, without the `<point_start>`
+    where the question already `opened` the answer."""
+    start = [] if opened else [token_ids.start]
+    return tokens == start + [token_ids.point] * horizon + [token_ids.end, eos]

@@ -59,6 +59,7 @@ class AutoTracesNetwork(nn.Module):
         self.backbone = backbone
         self.tokenizer = backbone.processor.tokenizer
         self.token_ids = add_trajectory_tokens(self.tokenizer)
+        self.answer_opening_waypoints = config.answer_opening_waypoints
         fit_embeddings_to_tokenizer(backbone.model, self.tokenizer)
         self.vlm = self._wrap_with_lora(backbone)
         hidden = backbone.hidden_size

@@ -57,6 +57,8 @@ class PromptBuilder:
     decimals: int = 2
     # History and goal as the mode writes them (`point`) or as coordinates in text (`text`).
     context_waypoints: str = "point"
+    # History waypoints the `point` answer opens with, fed again after `<point_start>`.
+    answer_opening_waypoints: int = 0
 
     @property
     def feeds_context_points(self) -> bool:
@@ -91,14 +93,19 @@ class PromptBuilder:
         at = ids.index(self.video_token_id)
         return ids[:at] + [self.video_token_id] * self.video_tokens + ids[at + 1 :]
 
-    def _answer(self, future: Tensor | None, rationale: str | None, stage: int) -> TrajectoryAnswer | None:
+    def _answer(
+        self, history: Tensor, future: Tensor | None, rationale: str | None, stage: int
+    ) -> TrajectoryAnswer | None:
         """Stage 1's rationale, or the trajectory mode's answer for `future`; None where nothing follows."""
         eos = self.tokenizer.eos_token_id
         if stage == 1:
             if rationale is None:
                 return None
             return TrajectoryAnswer(self._tokens(" " + rationale.strip()) + [eos])
-        return self.mode.answer(future, self.max_horizon, self.token_ids, self._tokens, eos, self.decimals)
+        opening = history[len(history) - self.answer_opening_waypoints :]
+        return self.mode.answer(
+            future, self.max_horizon, self.token_ids, self._tokens, eos, self.decimals, opening
+        )
 
     def encode(
         self,
@@ -117,7 +124,8 @@ class PromptBuilder:
             request = self.trajectory_request(self.mode.requested_horizon(horizon, self.max_horizon))
         prompt = self._prompt_ids(self._question(task, history, goal, request))
         known_points = [*history, goal] if self.feeds_context_points else []
-        trajectory = self._answer(future, rationale, stage) or TrajectoryAnswer([])
+        trajectory = self._answer(history, future, rationale, stage) or TrajectoryAnswer([])
+        prompt = prompt + trajectory.opening_ids
         answer = trajectory.ids
         input_ids = prompt + answer
         length = len(input_ids)
@@ -128,7 +136,9 @@ class PromptBuilder:
         point_input_mask = torch.zeros(length, dtype=torch.bool)
         point_targets = torch.zeros(length, 2)
         target_mask = torch.zeros(length, dtype=torch.bool)
-        times, times_known = self._point_times(len(history), len(trajectory.fed_points))
+        times, times_known = self._point_times(
+            len(history), len(trajectory.fed_points) - trajectory.reprised_points, trajectory.reprised_points
+        )
         if not known_points:  # only the answer's points are fed
             times, times_known = times[len(history) + 1 :], times_known[len(history) + 1 :]
         point_times = torch.zeros(length, 2)
@@ -139,7 +149,7 @@ class PromptBuilder:
             point_input_mask[position] = True
             point_times[position] = times[j]
             point_times_known[position] = times_known[j]
-        answer_positions = point_positions[len(known_points) :]
+        answer_positions = point_positions[len(known_points) + trajectory.reprised_points :]
         for position, value in zip(answer_positions, trajectory.targets, strict=False):
             point_targets[position + trajectory.target_offset] = value
             target_mask[position + trajectory.target_offset] = True
@@ -157,16 +167,20 @@ class PromptBuilder:
         )
 
     @staticmethod
-    def _point_times(history: int, answer: int) -> tuple[Tensor, Tensor]:
-        """Timing of the fed waypoints in prompt order: history (t-L..t-1), goal, answer."""
+    def _point_times(history: int, answer: int, reprised: int = 0) -> tuple[Tensor, Tensor]:
+        """Timing of the fed waypoints in prompt order: history (t-L..t-1), goal, the answer's opening (the
+        history's last `reprised` again), answer."""
         steps = torch.arange(-history, 0, dtype=torch.float)
         history_times = torch.stack([steps, torch.zeros(history)], dim=-1)
         history_known = torch.tensor([[True, False]]).expand(history, 2)
         answer_times, answer_known = answer_point_times(
             torch.arange(1, answer + 1), torch.full((answer,), answer)
         )
-        times = torch.cat([history_times, torch.zeros(1, 2), answer_times])
-        known = torch.cat([history_known, torch.zeros(1, 2, dtype=torch.bool), answer_known])
+        opening = slice(history - reprised, history)
+        times = torch.cat([history_times, torch.zeros(1, 2), history_times[opening], answer_times])
+        known = torch.cat(
+            [history_known, torch.zeros(1, 2, dtype=torch.bool), history_known[opening], answer_known]
+        )
         return times, known
 
     def collate(self, samples: list[EncodedPrompt]) -> dict[str, Tensor]:

@@ -39,6 +39,8 @@ class PromptSettings:
     text_decimals: int = 2
     # History and goal as `<point>` tokens (`point`) or as coordinates in text (`text`).
     context_waypoints: str = "point"
+    # History waypoints the `point` answer opens with, fed again after `<point_start>`.
+    answer_opening_waypoints: int = 0
     # Task line of a sample that names none.
     default_task: str = ""
 

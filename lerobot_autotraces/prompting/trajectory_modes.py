@@ -28,6 +28,8 @@ class TrajectoryNetwork(Protocol):
     token_ids: TrajectoryTokenIds
     point_head: PointHead
     point_coordinates: PointCoordinates
+    # History waypoints the question's end feeds again after `<point_start>` (the answer's opening).
+    answer_opening_waypoints: int
 
     @property
     def max_new_tokens(self) -> int: ...
@@ -51,6 +53,11 @@ class TrajectoryAnswer:
     # Position of each target's hidden state relative to its `<point>`: -1 is the state before it (the next
     # point is predicted), 0 the placeholder itself (one pass).
     target_offset: int = -1
+    # Ids written before `ids` that inference writes too (the answer's opening): part of the question,
+    # never learned.
+    opening_ids: list[int] = field(default_factory=list)
+    # Leading fed points that are the history's last waypoints again (timed as the history's, no target).
+    reprised_points: int = 0
 
 
 def point_answer_ids(token_ids: TrajectoryTokenIds, points: int) -> list[int]:
@@ -73,6 +80,8 @@ class TrajectoryMode:
     uses_point_query: ClassVar[bool] = False
     # The answer is generated token by token (IEAcc and TPR describe that generation).
     generates_tokens: ClassVar[bool] = True
+    # The answer can open with the history's last waypoints fed again (`answer_opening_waypoints`).
+    opens_with_history: ClassVar[bool] = False
 
     def points_text(self, points: Tensor, decimals: int) -> str:
         """How known waypoints (history, goal) are written in the question."""
@@ -94,8 +103,11 @@ class TrajectoryMode:
         tokenize: Callable[[str], list[int]],
         eos_token_id: int,
         decimals: int,
+        opening: Tensor,
     ) -> TrajectoryAnswer | None:
-        """The answer after a stage-2 question: the teacher-forced one for `future` (T, 2), or None."""
+        """The answer after a stage-2 question: the teacher-forced one for `future` (T, 2), or None.
+
+        `opening` (K, 2) are the history waypoints it opens with (K = 0 for the modes that cannot)."""
         raise NotImplementedError
 
     def max_new_tokens(self, max_horizon: int) -> int:
@@ -126,12 +138,28 @@ class PointMode(TrajectoryMode):
 
     name = "point"
     description = "`point`: waypoints as `<point>` tokens (AutoTraces)"
+    opens_with_history = True
 
-    def answer(self, future, max_horizon, token_ids, tokenize, eos_token_id, decimals):
+    def answer(self, future, max_horizon, token_ids, tokenize, eos_token_id, decimals, opening):
+        reprised = list(opening)
+        opening_ids = [token_ids.start] + [token_ids.point] * len(reprised) if reprised else []
         if future is None:
-            return None
+            if not reprised:
+                return None
+            return TrajectoryAnswer(
+                [], fed_points=reprised, opening_ids=opening_ids, reprised_points=len(reprised)
+            )
         ids = point_answer_ids(token_ids, len(future)) + [eos_token_id]
-        return TrajectoryAnswer(ids, fed_points=list(future), targets=list(future), target_offset=-1)
+        if reprised:  # `<point_start>` already opened the answer
+            ids = ids[1:]
+        return TrajectoryAnswer(
+            ids,
+            fed_points=reprised + list(future),
+            targets=list(future),
+            target_offset=-1,
+            opening_ids=opening_ids,
+            reprised_points=len(reprised),
+        )
 
     def max_new_tokens(self, max_horizon: int) -> int:
         return max_horizon + 4
@@ -142,7 +170,8 @@ class PointMode(TrajectoryMode):
         points, executed = [], []
         for tokens, decoded, horizon in zip(result.tokens, result.points, horizons.tolist(), strict=True):
             points.append(hold_last(decoded, horizon))
-            executed.append(point_answer_executed(tokens, horizon, network.token_ids, eos))
+            opened = network.answer_opening_waypoints > 0
+            executed.append(point_answer_executed(tokens, horizon, network.token_ids, eos, opened))
         return _padded_prediction(points, executed, horizons, result)
 
 
@@ -156,7 +185,7 @@ class TextMode(TrajectoryMode):
     def points_text(self, points: Tensor, decimals: int) -> str:
         return ", ".join(format_point(p, decimals) for p in points)
 
-    def answer(self, future, max_horizon, token_ids, tokenize, eos_token_id, decimals):
+    def answer(self, future, max_horizon, token_ids, tokenize, eos_token_id, decimals, opening):
         if future is None:
             return None
         return TrajectoryAnswer(tokenize(" " + format_trajectory(future, decimals)) + [eos_token_id])
@@ -190,7 +219,7 @@ class FixedMode(TrajectoryMode):
     def answer_length(self, real_steps: int, horizon: int) -> int:
         return real_steps  # one pass learns every real step up to max_horizon
 
-    def answer(self, future, max_horizon, token_ids, tokenize, eos_token_id, decimals):
+    def answer(self, future, max_horizon, token_ids, tokenize, eos_token_id, decimals, opening):
         # The placeholders are the question's end: inference reads them too.
         targets = [] if future is None else list(future[:max_horizon])
         return TrajectoryAnswer(point_answer_ids(token_ids, max_horizon), targets=targets, target_offset=0)

@@ -55,6 +55,44 @@ def test_a_text_context_writes_history_and_goal_as_coordinates_and_feeds_only_th
     assert encoded.target_mask.nonzero().flatten().tolist() == [p - 1 for p in points]
 
 
+def test_an_answer_opening_feeds_the_last_history_waypoints_again_and_decodes_the_first_from_them():
+    builder = _builder("point", answer_opening_waypoints=2)
+    ids = builder.token_ids
+    question = builder.encode(HISTORY, GOAL, "go", len(FUTURE))
+    example = builder.encode(HISTORY, GOAL, "go", len(FUTURE), future=FUTURE)
+    # Inference writes the opening too: the question is the example's prefix, with the same fed values and
+    # times, so the state the first waypoint is decoded from is the one stage 2 trains.
+    opening = len(question.input_ids)
+    assert question.input_ids[-3:] == [ids.start, ids.point, ids.point]
+    assert example.input_ids[:opening] == question.input_ids
+    for name in ("point_values", "point_input_mask", "point_times", "point_times_known"):
+        assert torch.equal(getattr(example, name)[:opening], getattr(question, name)), name
+    learned = [tok for tok in example.labels if tok != IGNORE_INDEX]
+    assert learned == [ids.point] * 3 + [ids.end, builder.tokenizer.eos_token_id]
+    points = _positions(example, ids.point)
+    fed = example.point_values[points]
+    assert torch.equal(fed, torch.cat([HISTORY, GOAL[None], HISTORY, FUTURE]))
+    # The opening is timed as the history it repeats; the answer keeps its own steps and countdown.
+    reprised = points[len(HISTORY) + 1 : len(HISTORY) + 3]
+    assert torch.equal(example.point_times[reprised], example.point_times[points[: len(HISTORY)]])
+    answer = points[len(HISTORY) + 3 :]
+    steps = torch.arange(1, len(FUTURE) + 1, dtype=torch.float)
+    assert torch.equal(example.point_times[answer], torch.stack([steps, len(FUTURE) - steps], dim=-1))
+    # The first waypoint is learned at the last fed opening point, every later one at the point before it.
+    assert example.target_mask.nonzero().flatten().tolist() == [opening - 1] + answer[:-1]
+    assert torch.equal(example.point_targets[example.target_mask], FUTURE)
+
+
+@pytest.mark.parametrize(
+    ("overrides", "named"), [({"trajectory_mode": "text"}, "'text'"), ({}, "history_length=2")]
+)
+def test_an_opening_the_answer_cannot_have_is_refused(overrides, named):
+    with pytest.raises(ValueError, match=named):
+        tiny_config(
+            **{"history_length": 2, "answer_opening_waypoints": 3 if not overrides else 1, **overrides}
+        )
+
+
 def test_an_unknown_context_format_is_refused():
     refusal = r"context_waypoints must be one of \('point', 'text'\), got 'digits'"
     with pytest.raises(ValueError, match=refusal):
