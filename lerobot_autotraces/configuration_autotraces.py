@@ -157,6 +157,9 @@ class AutoTracesConfig(PreTrainedConfig):
     point_encoder_hidden: int = field(default=1024, metadata=MODULE_SETTING)
     # Hidden width of the PointHead MLP.
     point_head_hidden: int = field(default=1024, metadata=MODULE_SETTING)
+    # LayerNorm on the hidden state the PointHead reads: the language model's last state is mostly one
+    # vector shared by every sample, and the part that tells samples apart is a few per cent of its norm.
+    point_head_input_norm: bool = field(default=False, metadata=MODULE_SETTING)
 
     # Std (metres) of Gaussian noise added to the answer waypoints fed back as `<point>` inputs in stage-2
     # training (the targets stay exact), so the model cannot just continue the previous fed point and

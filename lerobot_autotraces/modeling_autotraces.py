@@ -101,10 +101,12 @@ class AutoTracesPolicy(PreTrainedPolicy):
     def _start_from(self, checkpoint: str) -> None:
         """Another checkpoint's weights (e.g. stage 1's) start this run; they must fit the same modules."""
         file, saved = read_checkpoint_config(checkpoint)
+        # A setting newer than the checkpoint is missing from its config.json: it was trained at the default.
+        default = AutoTracesConfig()
         differ = [
-            f"{key}={saved.get(key)!r} (this run: {getattr(self.config, key)!r})"
+            f"{key}={saved.get(key, getattr(default, key))!r} (this run: {getattr(self.config, key)!r})"
             for key in MODULE_SETTINGS
-            if saved.get(key) != getattr(self.config, key)
+            if saved.get(key, getattr(default, key)) != getattr(self.config, key)
         ]
         if differ:
             raise ValueError(

@@ -30,6 +30,34 @@ methods:
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
                  --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The same, with the answer opening on the last two history waypoints fed again
+  # (--policy.answer_opening_waypoints=2): the first waypoint is decoded at a fed `<point>`, as the later
+  # ones are. Stage 1's weights, this run's own prompt settings (init_checkpoint).
+  - name: point-first-waypoint-opening
+    learning_curve: true
+    train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:stage1}", --policy.stage=2,
+                 --policy.backbone=smollm2, --policy.video_frames=4, "--policy.train_horizon_range=[1,1]",
+                 --policy.answer_opening_waypoints=2, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The same opening, with a LayerNorm on the state the PointHead reads (--policy.point_head_input_norm),
+  # from a stage 1 built with that head (the head itself trains in stage 2 only).
+  - name: stage1-norm
+    evaluate: false
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+                 "--policy.train_horizon_range=[1,1]", --policy.point_head_input_norm=true,
+                 --policy.optimizer_lr=0.001, --steps=16, --save_freq=16,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-first-waypoint-opening-norm
+    learning_curve: true
+    train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:stage1-norm}", --policy.stage=2,
+                 --policy.backbone=smollm2, --policy.video_frames=4, "--policy.train_horizon_range=[1,1]",
+                 --policy.answer_opening_waypoints=2, --policy.point_head_input_norm=true,
+                 --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
@@ -37,3 +65,7 @@ methods:
 claims:
   - {better: point-first-waypoint, worse: constant_velocity, metric: L2, source: baseline}
   - {better: point-first-waypoint, worse: state_ceiling, metric: L2, source: what history and goal allow}
+  - {better: point-first-waypoint-opening, worse: point-first-waypoint, metric: L2, source: the opening}
+  - {better: point-first-waypoint-opening, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: point-first-waypoint-opening-norm, worse: point-first-waypoint-opening, metric: L2, source: the head's input norm}
+  - {better: point-first-waypoint-opening-norm, worse: constant_velocity, metric: L2, source: baseline}

@@ -71,7 +71,7 @@ class AutoTracesNetwork(nn.Module):
             config.point_min_wavelength,
             longest_answer=config.max_horizon if config.point_time_encoding else None,
         )
-        self.point_head = PointHead(hidden, config.point_head_hidden)
+        self.point_head = PointHead(hidden, config.point_head_hidden, config.point_head_input_norm)
         self.point_coordinates = PointCoordinates(
             config.point_coordinates, waypoint_scale(state_stats, config.history_length)
         )

@@ -93,8 +93,11 @@ class PointEncoder(nn.Module):
 class PointHead(nn.Module):
     """LLM hidden state -> (x, y) in metres of the waypoint that hidden state predicts."""
 
-    def __init__(self, hidden_size: int, mlp_hidden: int):
+    def __init__(self, hidden_size: int, mlp_hidden: int, input_norm: bool = False):
         super().__init__()
+        # What tells samples apart in that state is small beside what they share: normalised, the head
+        # reads it in a few hundred samples instead of tens of thousands.
+        self.input_norm = nn.LayerNorm(hidden_size) if input_norm else nn.Identity()
         self.mlp = nn.Sequential(
             nn.Linear(hidden_size, mlp_hidden),
             nn.GELU(),
@@ -102,4 +105,4 @@ class PointHead(nn.Module):
         )
 
     def forward(self, hidden: Tensor) -> Tensor:
-        return self.mlp(hidden.to(self.mlp[0].weight.dtype)).float()
+        return self.mlp(self.input_norm(hidden.to(self.mlp[0].weight.dtype))).float()

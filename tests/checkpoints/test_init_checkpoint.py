@@ -1,5 +1,6 @@
 """Chaining stages: a run starts from another checkpoint's weights, and stale prompts are refused."""
 
+import json
 import shutil
 
 import pytest
@@ -67,3 +68,19 @@ def test_prompts_built_for_another_mode_are_refused(sample_dataset_root):
         policy.forward(batch)
     with pytest.raises(ValueError, match="trajectory_mode='point'"):
         policy.predict_trajectory(batch)
+
+
+def test_a_module_setting_newer_than_the_checkpoint_is_read_as_its_default(
+    sample_dataset_root, stage1_checkpoint, tmp_path
+):
+    source = tmp_path / "older"
+    shutil.copytree(stage1_checkpoint[0], source)
+    config = json.loads((source / "config.json").read_text())
+    del config["point_head_input_norm"]  # as written before the setting existed
+    (source / "config.json").write_text(json.dumps(config))
+    policy = _policy(sample_dataset_root, init_checkpoint=str(source))
+    assert torch.equal(
+        policy.model.point_head.state_dict()["mlp.0.weight"], stage1_checkpoint[1]["mlp.0.weight"]
+    )
+    with pytest.raises(ValueError, match=r"point_head_input_norm=False \(this run: True\)"):
+        _policy(sample_dataset_root, init_checkpoint=str(source), point_head_input_norm=True)
