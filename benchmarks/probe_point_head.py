@@ -44,6 +44,8 @@ class ProbeConfig:
     train_root: str = ""
     # Split it is scored on.
     val_root: str = ""
+    # T the question asks for (a checkpoint trained on T = 5..10 is asked within that range).
+    horizon: int = 1
     # Samples per split at most (spread evenly).
     max_samples: int = 400
     # Samples per forward pass.
@@ -56,26 +58,24 @@ class ProbeConfig:
     from_features: str | None = None
 
 
-def _states(
-    predictor: PolicyPredictor, root: str, max_samples: int, batch_size: int
-) -> dict[str, np.ndarray]:
+def _states(predictor: PolicyPredictor, root: str, cfg: ProbeConfig) -> dict[str, np.ndarray]:
     """Per sample: the hidden state the first waypoint is decoded from, the head's waypoint, the truth."""
     meta = LeRobotDatasetMetadata(f"probe/{Path(root).name}", root=root)
     offsets = predictor.observation_delta_indices or [0]
     timestamps = {k: [d / meta.fps for d in offsets] for k in meta.features if k.startswith("observation.")}
     timestamps[ACTION_KEY] = [0.0]
     dataset = LeRobotDataset(f"probe/{Path(root).name}", root=root, delta_timestamps=timestamps)
-    indices = np.linspace(0, len(dataset) - 1, min(max_samples, len(dataset))).round().astype(int)
+    indices = np.linspace(0, len(dataset) - 1, min(cfg.max_samples, len(dataset))).round().astype(int)
     loader = torch.utils.data.DataLoader(
         torch.utils.data.Subset(dataset, indices.tolist()),
-        batch_size=batch_size,
+        batch_size=cfg.batch_size,
         collate_fn=lerobot_collate_fn,
     )
     policy, model = predictor.policy, predictor.policy.model
     rows: dict[str, list[np.ndarray]] = {k: [] for k in ("hidden", "head", "truth", "last", "cv", "episode")}
     for batch in tqdm(loader, desc=f"probe {Path(root).name}"):
         size = batch[STATE_KEY].shape[0]
-        encoded = predictor.pre({**batch, "info": {"horizon": torch.ones(size, dtype=torch.long)}})
+        encoded = predictor.pre({**batch, "info": {"horizon": torch.full((size,), cfg.horizon)}})
         inputs = policy._model_inputs(encoded, QUESTION_PREFIX)
         if not bool((inputs["input_ids"][:, -1] == model.token_ids.point).all()):
             inputs = _with_point_start(inputs, model.token_ids.start)
@@ -176,8 +176,8 @@ def main(cfg: ProbeConfig) -> None:
         train, val = _load_features(cfg.from_features)
     else:
         predictor = PolicyPredictor(cfg.checkpoint)
-        train = _states(predictor, cfg.train_root, cfg.max_samples, cfg.batch_size)
-        val = _states(predictor, cfg.val_root, cfg.max_samples, cfg.batch_size)
+        train = _states(predictor, cfg.train_root, cfg)
+        val = _states(predictor, cfg.val_root, cfg)
     if cfg.features:
         np.savez(
             cfg.features,

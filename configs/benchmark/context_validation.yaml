@@ -5,8 +5,9 @@
 # when the history is withheld) while the text baseline, which reads the same numbers as text, follows it.
 # Then, from the same stage 1, the answer decoded as offsets from constant velocity
 # (`point_coordinates=velocity_residual`): the history reaches the answer through the decoder itself.
+# Then the PointHead's input norm, with and without the answer opening on the history.
 # Everything else is the library default (world-pretrained frozen tower, plain teacher forcing) with the
-# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 40 min on 2 cores.
+# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 70 min on 2 cores.
 #   autotraces-benchmark --config_path=configs/benchmark/context_validation.yaml
 name: context_validation
 output_dir: outputs/context_validation
@@ -50,6 +51,30 @@ methods:
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
                  --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The answer opening on the last two history waypoints fed again (answer_opening_waypoints=2) and a
+  # LayerNorm on the state the PointHead reads (point_head_input_norm), which `first_waypoint_validation`
+  # found to make the first waypoint follow the history; then the norm alone. Their stage 1 is built
+  # with that head (it trains in stage 2 only).
+  - name: stage1-point-norm
+    evaluate: false
+    train_args: [--policy.type=autotraces, --policy.stage=1, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.point_head_input_norm=true, --policy.optimizer_lr=0.001, --steps=16, --save_freq=16,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-opening-norm
+    learning_curve: true
+    train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:stage1-point-norm}",
+                 --policy.stage=2, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.answer_opening_waypoints=2, --policy.point_head_input_norm=true,
+                 --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-norm
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-norm}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
+                 --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
@@ -60,3 +85,8 @@ claims:
   - {better: point-context-text, worse: point-context-point, metric: L2, source: context as text}
   - {better: point-context-text, worse: constant_velocity, metric: L2, source: baseline}
   - {better: point-context-text, worse: state_ceiling, metric: L2, source: what history and goal allow}
+  - {better: point-opening-norm, worse: point-context-point, metric: L2, source: opening and head norm}
+  - {better: point-opening-norm, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: point-opening-norm, worse: state_ceiling, metric: L2, source: what history and goal allow}
+  - {better: point-norm, worse: point-context-point, metric: L2, source: head norm}
+  - {better: point-opening-norm, worse: point-norm, metric: L2, source: the opening}
