@@ -69,6 +69,16 @@ methods:
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
                  --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The same at six times the samples: 300 steps x batch 4 = 1,200 samples, with its validation curve.
+  - name: point-opening-norm-1200
+    learning_curve: true
+    train_args: [--policy.type=autotraces, "--policy.init_checkpoint={checkpoint:stage1-point-norm}",
+                 --policy.stage=2, --policy.backbone=smollm2, --policy.video_frames=4,
+                 --policy.answer_opening_waypoints=2, --policy.point_head_input_norm=true,
+                 --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
+                 --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: point-norm
     learning_curve: true
     train_args: ["--policy.path={checkpoint:stage1-point-norm}", --policy.stage=2, --policy.optimizer_lr=0.001,
@@ -90,3 +100,5 @@ claims:
   - {better: point-opening-norm, worse: state_ceiling, metric: L2, source: what history and goal allow}
   - {better: point-norm, worse: point-context-point, metric: L2, source: head norm}
   - {better: point-opening-norm, worse: point-norm, metric: L2, source: the opening}
+  - {better: point-opening-norm-1200, worse: point-opening-norm, metric: L2, source: six times the samples}
+  - {better: point-opening-norm-1200, worse: constant_velocity, metric: L2, source: baseline}
