@@ -28,6 +28,7 @@ from tqdm import tqdm
 
 from lerobot_autotraces.cli import command
 from lerobot_autotraces.dataset_contract import ACTION_KEY, STATE_KEY
+from lerobot_autotraces.eval.baselines import constant_velocity
 from lerobot_autotraces.eval.predictors import PolicyPredictor
 from lerobot_autotraces.geometry import compose_actions, split_state
 from lerobot_autotraces.model.point_modules import PointHead
@@ -84,12 +85,12 @@ def _states(predictor: PolicyPredictor, root: str, cfg: ProbeConfig) -> dict[str
             head = model.point_head(hidden)
         state = batch[STATE_KEY].float()
         state = state[:, -1] if state.dim() == 3 else state
-        history, _ = split_state(state, model.config.history_length)
+        history, goal = split_state(state, model.config.history_length)
         rows["hidden"].append(hidden.numpy())
         rows["head"].append(head.numpy())
         rows["truth"].append(compose_actions(batch[ACTION_KEY].float())[:, 0, :2].numpy())
         rows["last"].append(history[:, -1].numpy())
-        rows["cv"].append(-history[:, -1].numpy())  # the step t-1 -> t repeated
+        rows["cv"].append(constant_velocity(history.numpy(), goal.numpy(), 1)[:, 0])
         rows["episode"].append(batch["episode_index"].numpy())
     return {k: np.concatenate(v) for k, v in rows.items()}
 

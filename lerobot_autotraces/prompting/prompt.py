@@ -167,7 +167,7 @@ class PromptBuilder:
         )
 
     @staticmethod
-    def _point_times(history: int, answer: int, reprised: int = 0) -> tuple[Tensor, Tensor]:
+    def _point_times(history: int, answer: int, reprised: int) -> tuple[Tensor, Tensor]:
         """Timing of the fed waypoints in prompt order: history (t-L..t-1), goal, the answer's opening (the
         history's last `reprised` again), answer."""
         steps = torch.arange(-history, 0, dtype=torch.float)
