@@ -5,9 +5,11 @@
 # when the history is withheld) while the text baseline, which reads the same numbers as text, follows it.
 # Then, from the same stage 1, the answer decoded as offsets from constant velocity
 # (`point_coordinates=velocity_residual`): the history reaches the answer through the decoder itself.
-# Then the PointHead's input norm, with and without the answer opening on the history.
+# Then the PointHead's input norm, with and without the answer opening on the history; then the paper's
+# layout, the norm and the norm with the opening again at six times the samples (300 x 4 = 1,200).
 # Everything else is the library default (world-pretrained frozen tower, plain teacher forcing) with the
-# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 70 min on 2 cores.
+# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 3 hours on 2 cores (each
+# 1,200-sample run 25-36 min of training and 8 min of evaluation).
 #   autotraces-benchmark --config_path=configs/benchmark/context_validation.yaml
 name: context_validation
 output_dir: outputs/context_validation
@@ -79,12 +81,25 @@ methods:
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
                  --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The paper's layout with the same recipe and budget, for a like-for-like comparison at 1,200 samples.
+  - name: point-context-point-1200
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-context}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
+                 --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: point-norm
     learning_curve: true
     train_args: ["--policy.path={checkpoint:stage1-point-norm}", --policy.stage=2, --policy.optimizer_lr=0.001,
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=100, --save_freq=50,
                  --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  - name: point-norm-1200
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-norm}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
+                 --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
@@ -102,3 +117,7 @@ claims:
   - {better: point-opening-norm, worse: point-norm, metric: L2, source: the opening}
   - {better: point-opening-norm-1200, worse: point-opening-norm, metric: L2, source: six times the samples}
   - {better: point-opening-norm-1200, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: point-opening-norm-1200, worse: point-context-point-1200, metric: L2, source: opening and head norm at 1200 samples}
+  - {better: point-context-point-1200, worse: point-context-point, metric: L2, source: six times the samples}
+  - {better: point-opening-norm-1200, worse: point-norm-1200, metric: L2, source: the opening at 1200 samples}
+  - {better: point-norm-1200, worse: point-context-point-1200, metric: L2, source: head norm at 1200 samples}
