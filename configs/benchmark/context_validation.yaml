@@ -100,6 +100,16 @@ methods:
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
                  --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The head norm with each waypoint regressed as its step from the previous one (`increments`): under
+  # teacher forcing the step is linearly readable from the state while the absolute waypoint is not
+  # (benchmarks/probe_answer_positions.py).
+  - name: point-norm-increments-1200
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-norm}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.point_coordinates=increments,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
+                 --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
@@ -121,3 +131,5 @@ claims:
   - {better: point-context-point-1200, worse: point-context-point, metric: L2, source: six times the samples}
   - {better: point-opening-norm-1200, worse: point-norm-1200, metric: L2, source: the opening at 1200 samples}
   - {better: point-norm-1200, worse: point-context-point-1200, metric: L2, source: head norm at 1200 samples}
+  - {better: point-norm-increments-1200, worse: point-norm-1200, metric: L2, source: increments}
+  - {better: point-norm-increments-1200, worse: constant_velocity, metric: L2, source: baseline}
