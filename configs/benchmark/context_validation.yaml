@@ -6,7 +6,8 @@
 # Then, from the same stage 1, the answer decoded as offsets from constant velocity
 # (`point_coordinates=velocity_residual`): the history reaches the answer through the decoder itself.
 # Then the PointHead's input norm, with and without the answer opening on the history; then the paper's
-# layout, the norm and the norm with the opening again at six times the samples (300 x 4 = 1,200).
+# layout, the norm, the norm with the opening and the norm regressing steps (`increments`) at six times the
+# samples (300 x 4 = 1,200).
 # Everything else is the library default (world-pretrained frozen tower, plain teacher forcing) with the
 # demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 3 hours on 2 cores (each
 # 1,200-sample run 25-36 min of training and 8 min of evaluation).
