@@ -22,13 +22,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
-from lerobot.utils.collate import lerobot_collate_fn
-from probe_point_head import _l2, _probe
+from probe_point_head import _l2, _probe, probe_loader
 from tqdm import tqdm
 
 from lerobot_autotraces.cli import command
-from lerobot_autotraces.dataset_contract import ACTION_KEY, STATE_KEY
+from lerobot_autotraces.dataset_contract import STATE_KEY
 from lerobot_autotraces.eval.predictors import PolicyPredictor
 from lerobot_autotraces.geometry import split_state
 
@@ -64,17 +62,8 @@ def _teacher_forced_horizon(predictor: PolicyPredictor, horizon: int) -> None:
 
 def _states(predictor: PolicyPredictor, root: str, cfg: PositionProbeConfig) -> dict[str, np.ndarray]:
     """Per sample and answer position: the hidden state, the head's waypoint, the truth and the fed one."""
-    meta = LeRobotDatasetMetadata(f"probe/{Path(root).name}", root=root)
-    offsets = predictor.observation_delta_indices or [0]
-    timestamps = {k: [d / meta.fps for d in offsets] for k in meta.features if k.startswith("observation.")}
-    timestamps[ACTION_KEY] = [d / meta.fps for d in predictor.config.action_delta_indices]
-    dataset = LeRobotDataset(f"probe/{Path(root).name}", root=root, delta_timestamps=timestamps)
-    indices = np.linspace(0, len(dataset) - 1, min(cfg.max_samples, len(dataset))).round().astype(int)
-    loader = torch.utils.data.DataLoader(
-        torch.utils.data.Subset(dataset, indices.tolist()),
-        batch_size=cfg.batch_size,
-        collate_fn=lerobot_collate_fn,
-    )
+    action_offsets = predictor.config.action_delta_indices
+    loader = probe_loader(predictor, root, cfg.max_samples, cfg.batch_size, action_offsets)
     policy, model = predictor.policy, predictor.policy.model
     rows: dict[str, list[np.ndarray]] = {k: [] for k in ("hidden", "head", "truth", "previous", "last")}
     episodes = []
@@ -125,6 +114,7 @@ def main(cfg: PositionProbeConfig) -> None:
     train = _states(predictor, cfg.train_root, cfg)
     val = _states(predictor, cfg.val_root, cfg)
     mean_step = (train["truth"] - train["previous"]).mean(0)
+    last_history_mean = _l2(train["last"].mean(0, keepdims=True), val["last"])
     positions = []
     for k in range(cfg.horizon):
         step_probe, _ = _probe(_at(train, k), _at(val, k), "step")
@@ -138,7 +128,7 @@ def main(cfg: PositionProbeConfig) -> None:
                 "previous_plus_mean_step": _l2(val["previous"][:, k] + mean_step[k], truth),
                 "previous_plus_step_probe": step_probe,
                 "last_history_probe": last_probe,
-                "last_history_mean": _l2(train["last"].mean(0, keepdims=True), val["last"]),
+                "last_history_mean": last_history_mean,
             }
         )
     result = {

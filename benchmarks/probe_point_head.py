@@ -59,19 +59,27 @@ class ProbeConfig:
     from_features: str | None = None
 
 
-def _states(predictor: PolicyPredictor, root: str, cfg: ProbeConfig) -> dict[str, np.ndarray]:
-    """Per sample: the hidden state the first waypoint is decoded from, the head's waypoint, the truth."""
+def probe_loader(
+    predictor: PolicyPredictor, root: str, max_samples: int, batch_size: int, action_offsets: list[int]
+) -> torch.utils.data.DataLoader:
+    """At most `max_samples` samples of the split, spread evenly, with the checkpoint's frames and the
+    actions at `action_offsets` (steps)."""
     meta = LeRobotDatasetMetadata(f"probe/{Path(root).name}", root=root)
     offsets = predictor.observation_delta_indices or [0]
     timestamps = {k: [d / meta.fps for d in offsets] for k in meta.features if k.startswith("observation.")}
-    timestamps[ACTION_KEY] = [0.0]
+    timestamps[ACTION_KEY] = [d / meta.fps for d in action_offsets]
     dataset = LeRobotDataset(f"probe/{Path(root).name}", root=root, delta_timestamps=timestamps)
-    indices = np.linspace(0, len(dataset) - 1, min(cfg.max_samples, len(dataset))).round().astype(int)
-    loader = torch.utils.data.DataLoader(
+    indices = np.linspace(0, len(dataset) - 1, min(max_samples, len(dataset))).round().astype(int)
+    return torch.utils.data.DataLoader(
         torch.utils.data.Subset(dataset, indices.tolist()),
-        batch_size=cfg.batch_size,
+        batch_size=batch_size,
         collate_fn=lerobot_collate_fn,
     )
+
+
+def _states(predictor: PolicyPredictor, root: str, cfg: ProbeConfig) -> dict[str, np.ndarray]:
+    """Per sample: the hidden state the first waypoint is decoded from, the head's waypoint, the truth."""
+    loader = probe_loader(predictor, root, cfg.max_samples, cfg.batch_size, [0])
     policy, model = predictor.policy, predictor.policy.model
     rows: dict[str, list[np.ndarray]] = {k: [] for k in ("hidden", "head", "truth", "last", "cv", "episode")}
     for batch in tqdm(loader, desc=f"probe {Path(root).name}"):
