@@ -44,6 +44,8 @@ SETTING_RANGES: dict[str, Range] = {
     "max_rationale_tokens": Range(1, 8192, whole=True),
     "frame_feature_cache_size": Range(0, 1_000_000, whole=True),
     "fed_point_noise_m": Range(0.0, 10.0),
+    "fed_own_prediction_rate": Range(0.0, 1.0),
+    "fed_own_prediction_passes": Range(1, 64, whole=True),
     "history_dropout": Range(0.0, 1.0),
     "camera_dropout": Range(0.0, 1.0),
     "free_running_log_every": Range(0, 1_000_000, whole=True),
@@ -165,6 +167,13 @@ class AutoTracesConfig(PreTrainedConfig):
     # training (the targets stay exact), so the model cannot just continue the previous fed point and
     # must read the history, goal and camera (exposure bias of teacher forcing). 0 = plain teacher forcing.
     fed_point_noise_m: float = 0.0
+    # Probability, per answer waypoint fed back in stage-2 training, of feeding the model's own prediction of
+    # it instead of the truth (parallel scheduled sampling, Duckworth et al. 2019): the waypoints are first
+    # predicted without gradient from the fed ones, so training sees the prefixes inference writes itself.
+    fed_own_prediction_rate: float = 0.0
+    # Prediction passes before the training pass: pass k predicts from the prefix pass k-1 fed, so more
+    # passes bring the chosen points closer to free-running ones (each costs a forward without gradient).
+    fed_own_prediction_passes: int = 1
     # Probability, per stage-2 training sample, of feeding the past waypoints as zeros (standing still), so
     # the answer cannot rest on extrapolating the history alone (ChauffeurNet's past-motion dropout).
     history_dropout: float = 0.0

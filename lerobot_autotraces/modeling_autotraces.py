@@ -33,7 +33,7 @@ from .geometry import waypoints_to_actions
 from .model.frame_buffer import FrameBuffer
 from .model.generation import TrajectoryPrediction
 from .model.network import AutoTracesNetwork
-from .model.training_perturbations import drop_camera, perturb_fed_points
+from .model.training_perturbations import drop_camera, feed_own_predictions, perturb_fed_points
 from .prompting.batch_keys import (
     INDEX_KEY,
     QUESTION_PREFIX,
@@ -202,6 +202,9 @@ class AutoTracesPolicy(PreTrainedPolicy):
         elif self.training:
             inputs = self._model_inputs(drop_camera(batch, cfg.video_key, cfg.camera_dropout))
             inputs = perturb_fed_points(inputs, cfg.fed_point_noise_m, cfg.history_dropout)
+            inputs = feed_own_predictions(
+                self.model, inputs, cfg.fed_own_prediction_rate, cfg.fed_own_prediction_passes
+            )
         else:
             inputs = self._model_inputs(batch)
         loss, per_sample, info = self.model(inputs)

@@ -5,10 +5,16 @@ to continue it and ignores the history, the goal and the camera; at inference no
 first point falls back to the mean path (exposure bias; Bengio et al., "Scheduled Sampling", 2015).
 """
 
+from typing import TYPE_CHECKING
+
 import torch
 from torch import Tensor
 
 from .frame_features import mean_colour_frames
+from .point_coordinates import before_previous_in_row, previous_in_row
+
+if TYPE_CHECKING:
+    from .network import AutoTracesNetwork
 
 
 def perturb_fed_points(
@@ -27,6 +33,44 @@ def perturb_fed_points(
         history = fed & inputs["point_times_known"][..., 0] & ~inputs["point_times_known"][..., 1]
         dropped = torch.rand(values.shape[0], 1, device=values.device) < history_dropout
         values = torch.where((history & dropped)[..., None], torch.zeros_like(values), values)
+    return {**inputs, "point_values": values}
+
+
+@torch.no_grad()
+def feed_own_predictions(
+    network: "AutoTracesNetwork", inputs: dict[str, Tensor], rate: float, passes: int
+) -> dict[str, Tensor]:
+    """A `rate` of the fed answer points replaced by the network's own predictions of them.
+
+    Each pass decodes every answer waypoint from the prefix fed so far (one forward, no gradient, as
+    inference decodes it from its own points) and feeds its predictions at the chosen positions; the
+    targets stay exact. Only answers whose waypoint k is fed right after the state that predicts it
+    (`point` mode) are changed.
+    """
+    targets_at = inputs["target_mask"]
+    if rate <= 0 or not bool(targets_at.any()):
+        return inputs
+    fed_next = torch.zeros_like(targets_at)
+    fed_next[:, 1:] = targets_at[:, :-1]
+    answer = inputs["point_input_mask"] & inputs["point_times_known"][..., 1]
+    if not bool((answer | ~fed_next).all()):
+        return inputs
+    chosen = fed_next & (torch.rand(fed_next.shape, device=fed_next.device) < rate)
+    if not bool(chosen.any()):
+        return inputs
+    rows = targets_at.nonzero()[:, 0]
+    chosen_targets = chosen[fed_next]
+    values = inputs["point_values"].clone()
+    for _ in range(passes):
+        fed = values[fed_next]
+        hidden = network.hidden_states({**inputs, "point_values": values})
+        predicted = network.point_coordinates.to_metres(
+            network.point_head(hidden[targets_at]).float(),
+            previous_in_row(fed, rows),
+            before_previous_in_row(fed, rows, inputs["previous_waypoint"]),
+        )
+        fed[chosen_targets] = predicted[chosen_targets].to(fed)
+        values[fed_next] = fed
     return {**inputs, "point_values": values}
 
 
