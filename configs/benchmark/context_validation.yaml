@@ -6,11 +6,12 @@
 # Then, from the same stage 1, the answer decoded as offsets from constant velocity
 # (`point_coordinates=velocity_residual`): the history reaches the answer through the decoder itself.
 # Then the PointHead's input norm, with and without the answer opening on the history; then the paper's
-# layout, the norm, the norm with the opening and the norm regressing steps (`increments`) at six times the
-# samples (300 x 4 = 1,200).
+# layout, the norm, the norm with the opening, the norm regressing steps (`increments`), the norm with noise
+# on the fed answer points and the norm with its own predictions fed back, at six times the samples
+# (300 x 4 = 1,200).
 # Everything else is the library default (world-pretrained frozen tower, plain teacher forcing) with the
-# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 3 hours on 2 cores (each
-# 1,200-sample run 25-36 min of training and 8 min of evaluation).
+# demo's learning rates and budget (stage 1 16 x 2, stage 2 100 x 2). About 4.5 hours on 2 cores (each
+# 1,200-sample run 22-38 min of training and 8 min of evaluation).
 #   autotraces-benchmark --config_path=configs/benchmark/context_validation.yaml
 name: context_validation
 output_dir: outputs/context_validation
@@ -111,6 +112,25 @@ methods:
                  --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
                  --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
                  --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The head norm with 0.5 m Gaussian noise on the fed answer points (`fed_point_noise_m`): with the true
+  # previous waypoint fed, "previous + the mean step" is already close, so the answer need not read the
+  # context (benchmarks/probe_answer_positions.py).
+  - name: point-norm-noise-1200
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-norm}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.fed_point_noise_m=0.5,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
+                 --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
+  # The head norm with half the fed answer points the model's own predictions of them (parallel
+  # scheduled sampling, `fed_own_prediction_rate`): training sees the prefixes inference writes itself.
+  - name: point-norm-own-1200
+    learning_curve: true
+    train_args: ["--policy.path={checkpoint:stage1-point-norm}", --policy.stage=2, --policy.optimizer_lr=0.001,
+                 --policy.fed_own_prediction_rate=0.5,
+                 --policy.optimizer_text_head_lr_scale=10, --policy.optimizer_point_modules_lr_scale=3,
+                 --policy.point_loss_weight=0.2, --steps=300, --save_freq=75,
+                 --batch_size=4, --num_workers=0, --log_freq=10, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
@@ -134,3 +154,7 @@ claims:
   - {better: point-norm-1200, worse: point-context-point-1200, metric: L2, source: head norm at 1200 samples}
   - {better: point-norm-increments-1200, worse: point-norm-1200, metric: L2, source: increments}
   - {better: point-norm-increments-1200, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: point-norm-noise-1200, worse: point-norm-1200, metric: L2, source: noise on the fed points}
+  - {better: point-norm-noise-1200, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: point-norm-own-1200, worse: point-norm-1200, metric: L2, source: own predictions fed back}
+  - {better: point-norm-own-1200, worse: constant_velocity, metric: L2, source: baseline}
