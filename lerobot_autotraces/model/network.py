@@ -273,11 +273,7 @@ class AutoTracesNetwork(nn.Module):
             targets = inputs["point_targets"][target_mask].float()
             rows = target_mask.nonzero()[:, 0]
             # Teacher forcing: the waypoints before each target are the ground truth's.
-            predicted = self.point_coordinates.to_metres(
-                self.point_head(hidden[target_mask]),
-                previous_in_row(targets, rows),
-                before_previous_in_row(targets, rows, inputs["previous_waypoint"]),
-            )
+            predicted = self.waypoints_after(hidden[target_mask], targets, rows, inputs["previous_waypoint"])
             point_l1 = (predicted - targets).abs().sum(-1)
             per_sample_l1 = per_sample_l1.index_add(0, rows, point_l1) / target_mask.sum(1).clamp(min=1)
             point_loss = point_l1.mean()
@@ -289,6 +285,15 @@ class AutoTracesNetwork(nn.Module):
         per_sample = cfg.text_loss_weight * per_sample_ce + cfg.point_loss_weight * per_sample_l1
         info = {"text_loss": float(text_loss.detach()), "point_loss": float(point_loss.detach()), **info}
         return loss, per_sample, info
+
+    def waypoints_after(self, hidden: Tensor, fed: Tensor, rows: Tensor, previous_waypoint: Tensor) -> Tensor:
+        """The PointHead's waypoints (metres) from the states at the answer's targets, listed row by row,
+        each continuing the waypoint `fed` before it; `previous_waypoint` (B, 2) is the robot's at t-1."""
+        return self.point_coordinates.to_metres(
+            self.point_head(hidden),
+            previous_in_row(fed, rows),
+            before_previous_in_row(fed, rows, previous_waypoint),
+        )
 
     # ----- generation ---------------------------------------------------------------------------
 

@@ -11,7 +11,6 @@ import torch
 from torch import Tensor
 
 from .frame_features import mean_colour_frames
-from .point_coordinates import before_previous_in_row, previous_in_row
 
 if TYPE_CHECKING:
     from .network import AutoTracesNetwork
@@ -64,11 +63,7 @@ def feed_own_predictions(
     for _ in range(passes):
         fed = values[fed_next]
         hidden = network.hidden_states({**inputs, "point_values": values})
-        predicted = network.point_coordinates.to_metres(
-            network.point_head(hidden[targets_at]).float(),
-            previous_in_row(fed, rows),
-            before_previous_in_row(fed, rows, inputs["previous_waypoint"]),
-        )
+        predicted = network.waypoints_after(hidden[targets_at], fed, rows, inputs["previous_waypoint"])
         fed[chosen_targets] = predicted[chosen_targets].to(fed)
         values[fed_next] = fed
     return {**inputs, "point_values": values}
