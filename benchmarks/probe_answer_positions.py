@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from probe_point_head import _l2, _probe, probe_loader
+from probe_point_head import ProbeSplits, _l2, _probe, probe_loader
 from tqdm import tqdm
 
 from lerobot_autotraces.cli import command
@@ -32,19 +32,9 @@ from lerobot_autotraces.geometry import split_state
 
 
 @dataclass
-class PositionProbeConfig:
-    # `point` checkpoint (its pretrained_model folder) with metre coordinates.
-    checkpoint: str = ""
-    # Split whose hidden states fit the probes.
-    train_root: str = ""
-    # Split they are scored on.
-    val_root: str = ""
+class PositionProbeConfig(ProbeSplits):
     # T of the teacher-forced answers; samples with fewer real future steps are left out.
     horizon: int = 10
-    # Samples per split at most (spread evenly).
-    max_samples: int = 400
-    # Samples per forward pass.
-    batch_size: int = 8
     # JSON written with the table's numbers.
     output: str = "outputs/probe_answer_positions.json"
 

@@ -38,19 +38,25 @@ PENALTIES = (1e-2, 1e-1, 1.0, 10.0, 100.0, 1000.0)
 
 
 @dataclass
-class ProbeConfig:
+class ProbeSplits:
+    """The checkpoint and the two splits every probe reads."""
+
     # `point` checkpoint (its pretrained_model folder).
     checkpoint: str = ""
-    # Split whose hidden states fit the probe.
+    # Split whose hidden states fit the probes.
     train_root: str = ""
-    # Split it is scored on.
+    # Split they are scored on.
     val_root: str = ""
-    # T the question asks for (a checkpoint trained on T = 5..10 is asked within that range).
-    horizon: int = 1
     # Samples per split at most (spread evenly).
     max_samples: int = 400
     # Samples per forward pass.
     batch_size: int = 8
+
+
+@dataclass
+class ProbeConfig(ProbeSplits):
+    # T the question asks for (a checkpoint trained on T = 5..10 is asked within that range).
+    horizon: int = 1
     # JSON written with the table's numbers.
     output: str = "outputs/probe_point_head.json"
     # Also save the states and targets of both splits here (.npz); None = do not.
