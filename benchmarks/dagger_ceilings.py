@@ -15,6 +15,8 @@ With `--labels=takeover` the labels are the product's instead: each round `autot
 last ceiling drive 48 corpus scenes on collection seeds, the world's planner takes over (2-20 s in, or 2 s
 before a crash) and drives on, and the recordings, converted by `autotraces-convert`, are added to the
 training recordings; what a VLM would train on, judged by the ceiling that reads the same samples.
+`--takeover_every_s=2 --takeover_recording_s=12` takes over every 2 s of each drive instead, one short
+recording each (a label on every other visited state, each with the driver's history).
 
 `--data` is a converted world (its train and val splits, e.g. `recovery_ceilings.py`'s OUT/data/plain).
 Writes OUT/dagger_ceilings.json (with takeover labels OUT/dagger_ceilings_takeover[_DRIVER].json),
@@ -110,6 +112,9 @@ def takeover_samples(
                 driver=str(driver),
                 history_length=history,
                 lead_in_s=args.takeover_lead_in_s,
+                takeover_every_s=args.takeover_every_s,
+                max_duration_s=args.takeover_recording_s,
+                image_size=args.takeover_image_size,
                 overwrite=True,
             )
         )
@@ -144,6 +149,13 @@ class DaggerCeilingsConfig:
     # Takeover labels: the driver's last seconds written ahead of each recording as its first frames'
     # history (autotraces-takeover --lead_in_s; 0 = none, a standstill history).
     takeover_lead_in_s: float = 10.0
+    # Takeover labels: a takeover every this many seconds of each drive, one recording each
+    # (autotraces-takeover --takeover_every_s; 0 = one takeover per drive) ...
+    takeover_every_s: float = 0.0
+    # ... each recording this long at most (s; autotraces-takeover --max_duration_s).
+    takeover_recording_s: float = 120.0
+    # Takeover recordings' image size (the ceilings read no image: a smaller one only renders faster).
+    takeover_image_size: str = "1280x720"
     # The recordings' corpus seed (the collection seeds are checked against its scenes' seeds) ...
     world_seed: int = 0
     # ... and its number of recordings.
@@ -181,6 +193,7 @@ def main(args: DaggerCeilingsConfig) -> None:
         if takeover:
             method += "_takeover" if args.takeover_driver == "last" else f"_takeover_{args.takeover_driver}"
             method += f"_lead_{args.takeover_lead_in_s:g}s" if args.takeover_lead_in_s else ""
+            method += f"_every_{args.takeover_every_s:g}s" if args.takeover_every_s else ""
         elif args.standstill_history:
             method += "_standstill"
         for round_ in range(args.rounds + 1):

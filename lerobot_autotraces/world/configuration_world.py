@@ -138,6 +138,7 @@ TAKEOVER_RANGES: dict[str, Range] = {
     "takeover_min_s": Range(0.0, 3600.0),
     "takeover_max_s": Range(0.0, 3600.0),
     "backoff_s": Range(0.0, 600.0),
+    "takeover_every_s": Range(0.0, 3600.0),
     "lead_in_s": Range(0.0, 600.0),
     "history_length": Range(1, 64, whole=True),
 }
@@ -153,6 +154,10 @@ class TakeoverConfig(WorldConfig):
     takeover_max_s: float = 20.0
     # ... or this long before the driver's drive ended (a contact, the goal), if that is earlier (s).
     backoff_s: float = 2.0
+    # Many takeovers per drive (0 = one): the driver drives on to takeover_max_s or its end and the expert
+    # takes over every this many seconds from takeover_min_s and backoff_s before the end, one recording
+    # each (`<file>_<k>`), each --max_duration_s long: a label on every state the driver visits (DAgger).
+    takeover_every_s: float = 0.0
     # The driver's last seconds before the takeover go into a SCAND bag's odometry ahead of the first
     # image, which the converter reads as the first frames' history (at least history_length / fps).
     lead_in_s: float = 10.0

@@ -48,12 +48,13 @@ _MARKER = ".autotraces_world"
 _EPOCH_S = 1_636_000_000.0
 
 
-def _name(cfg: WorldConfig, family: str, index: int, robot: str) -> str:
+def _name(cfg: WorldConfig, family: str, index: int, robot: str, part: int | None) -> str:
+    number = f"{index:05d}" if part is None else f"{index:05d}_{part:03d}"
     if cfg.format == "scand":
-        return f"A_{robot.capitalize()}_{family}_{index:05d}.bag"
+        return f"A_{robot.capitalize()}_{family}_{number}.bag"
     if cfg.format == "recon":
-        return f"jackal_{family}_{index:05d}.hdf5"
-    return f"{family}_{index:05d}"
+        return f"jackal_{family}_{number}.hdf5"
+    return f"{family}_{number}"
 
 
 def bag_start_s(index: int) -> float:
@@ -87,17 +88,19 @@ def write_recording(
     episode: Episode,
     extra: dict[str, Any] | None = None,
     lead_poses: np.ndarray | None = None,
+    part: int | None = None,
 ) -> list[dict[str, Any]]:
-    """Render and write `episode` as recording `index` of the corpus; returns its manifest entries (two
-    with GNM twins), `extra` added to each. `lead_poses` (M, 3), one per world step before the episode's
-    first, go into a SCAND bag's odometry ahead of its first image (the other formats hold one pose per
-    image): the converter reads them as the first frames' history."""
+    """Render and write `episode` as recording `index` of the corpus (its `part`-th, where one episode
+    index gives several); returns its manifest entries (two with GNM twins), `extra` added to each.
+    `lead_poses` (M, 3), one per world step before the episode's first, go into a SCAND bag's odometry
+    ahead of its first image (the other formats hold one pose per image): the converter reads them as the
+    first frames' history."""
     scene = episode.scene
     robot = recording_robot(cfg, index)
     camera = format_camera(cfg.format, robot, cfg.size)
     renderer = Renderer(scene, camera)
     steps = episode.steps_at(cfg.fps)
-    name = _name(cfg, scene.family, index, robot)
+    name = _name(cfg, scene.family, index, robot, part)
     out = cfg.output_dir
     entry = {
         "file": name,
@@ -145,7 +148,7 @@ def write_recording(
     os.replace(out / f"{name}.partial", out / name)
     entries = [entry]
     if cfg.twins:
-        twin = f"{scene.family}F_{index:05d}"
+        twin = _name(cfg, f"{scene.family}F", index, robot, part)
         write_gnm_folder(out / f"{twin}.partial", poses[:, :2] * [1.0, -1.0], -poses[:, 2], mirrored)
         os.replace(out / f"{twin}.partial", out / twin)
         entries.append({**entry, "file": twin, "twin_of": name})

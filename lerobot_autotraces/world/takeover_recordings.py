@@ -15,7 +15,10 @@ first frames the history the driver really had (its motion is history only, neve
         --episodes=48 --families=corridor,plaza,street --seed=20000
 
 The takeover comes at a time drawn from [takeover_min_s, takeover_max_s] (from (seed, episode)), or
-`backoff_s` before the driver's drive ended (a contact or the goal), whichever is first. The manifest
+`backoff_s` before the driver's drive ended (a contact or the goal), whichever is first. With
+`takeover_every_s` the driver drives on and the expert takes over every so many seconds of its drive (and
+`backoff_s` before its end), one recording `<file>_<k>` of `max_duration_s` each: an expert label on every
+state the driver visits, each with the driver's real history, as DAgger's per-state labels are. The manifest
 records per recording the driver, how long it drove and the world state it handed over, so the recording
 can be simulated again (`SimulationStart.from_json`; the privileged ceiling does). Only the SCAND, RECON
 and GNM writers of `autotraces-world` are used: the converter reads these recordings like any other.
@@ -68,14 +71,27 @@ class Takeover:
     lead_poses: np.ndarray
 
 
-def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: int) -> Takeover:
-    """Let `driver` drive recording `index`'s scene until its takeover; the state the expert goes on from."""
+def takeover_steps(cfg: TakeoverConfig, planned: int, driven: int, ended: bool, fps: int) -> list[int]:
+    """The driver's steps at which the expert takes over: the drawn time `planned` (one takeover) or every
+    `takeover_every_s` from `takeover_min_s`, cut `backoff_s` before the end of a drive that ended after
+    `driven` steps (contact or goal), that moment included."""
+    last = max(0, driven - max(1, round(cfg.backoff_s * fps))) if ended else planned
+    if not cfg.takeover_every_s:
+        return [last]
+    every = max(1, round(cfg.takeover_every_s * fps))
+    steps = list(range(round(cfg.takeover_min_s * fps), last + 1, every))
+    return steps + [last] if ended and last not in steps else steps or [last]
+
+
+def drive_to_takeovers(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: int) -> list[Takeover]:
+    """Let `driver` drive recording `index`'s scene until its (last) takeover; the states the expert goes
+    on from."""
     env_cfg = driver_env(cfg, scene.family, index)
     env = SocialNavEnv(**env_cfg.gym_kwargs)
     planned_s = np.random.default_rng([cfg.seed, index, TAKEOVER_STREAM]).uniform(
         cfg.takeover_min_s, cfg.takeover_max_s
     )
-    planned = round(planned_s * env.fps)
+    planned = round((cfg.takeover_max_s if cfg.takeover_every_s else planned_s) * env.fps)
     observation, _ = env.reset(options={"scene": scene})
     # A sampling driver (Diffusion) draws the same noise whichever worker drives the episode.
     torch.manual_seed(int(np.random.default_rng([cfg.seed, index, TAKEOVER_STREAM, 1]).integers(2**31)))
@@ -89,31 +105,37 @@ def drive_to_takeover(cfg: TakeoverConfig, driver: Driver, scene: Scene, index: 
             ended = True
             break
         starts.append(env.simulation_start())
-    step = max(0, len(starts) - max(1, round(cfg.backoff_s * env.fps))) if ended else planned
     dt = env.settings.dt_s
-    row = step * round(1.0 / (env.fps * dt))  # the takeover pose in the log of every world step
-    lead = env.episode_log().robot[max(0, row - round(cfg.lead_in_s / dt)) : row]
-    return Takeover(driven_s=step / env.fps, drive_ended=ended, start=starts[step], lead_poses=lead)
+    log = env.episode_log().robot
+    takeovers = []
+    for step in takeover_steps(cfg, planned, len(starts), ended, env.fps):
+        row = step * round(1.0 / (env.fps * dt))  # the takeover pose in the log of every world step
+        lead = log[max(0, row - round(cfg.lead_in_s / dt)) : row]
+        takeovers.append(Takeover(step / env.fps, ended, starts[step], lead))
+    return takeovers
 
 
-def takeover_episode(
+def takeover_episodes(
     cfg: TakeoverConfig, driver: Driver, index: int
-) -> tuple[Episode, dict[str, Any], np.ndarray]:
-    """Recording `index`: the expert's drive from the driver's takeover state, its manifest entry and the
-    driver's lead-in poses."""
+) -> list[tuple[Episode, dict[str, Any], np.ndarray]]:
+    """Recording `index`'s takeovers: per takeover, the expert's drive from the driver's state, its
+    manifest entry and the driver's lead-in poses."""
     scene = episode_scene(cfg.family_list, cfg.seed, index)
-    takeover = drive_to_takeover(cfg, driver, scene, index)
-    episode = simulate(scene, cfg.simulation(), takeover.start)
-    entry = {
-        "takeover": {
-            "driver": driver.name,
-            "driven_s": takeover.driven_s,
-            "drive_ended": takeover.drive_ended,
-            "lead_in_s": round(len(takeover.lead_poses) * episode.dt_s, 6),
-            "start": takeover.start.to_json(),
+    recordings = []
+    for part, takeover in enumerate(drive_to_takeovers(cfg, driver, scene, index)):
+        episode = simulate(scene, cfg.simulation(), takeover.start)
+        entry = {
+            "takeover": {
+                "driver": driver.name,
+                "driven_s": takeover.driven_s,
+                "drive_ended": takeover.drive_ended,
+                "lead_in_s": round(len(takeover.lead_poses) * episode.dt_s, 6),
+                "start": takeover.start.to_json(),
+                **({"part": part} if cfg.takeover_every_s else {}),
+            }
         }
-    }
-    return episode, entry, takeover.lead_poses
+        recordings.append((episode, entry, takeover.lead_poses))
+    return recordings
 
 
 def _driver(cfg: TakeoverConfig) -> Driver:
@@ -138,9 +160,12 @@ def _start_worker(cfg: TakeoverConfig) -> None:
     _WORKER_DRIVER.append(_driver(cfg))
 
 
-def _write_takeover(cfg: TakeoverConfig, index: int) -> list[dict[str, Any]]:
-    episode, extra, lead = takeover_episode(cfg, _WORKER_DRIVER[0], index)
-    return write_recording(cfg, index, episode, extra, lead)
+def _write_takeovers(cfg: TakeoverConfig, index: int) -> list[dict[str, Any]]:
+    entries = []
+    for episode, extra, lead in takeover_episodes(cfg, _WORKER_DRIVER[0], index):
+        part = extra["takeover"].get("part")
+        entries += write_recording(cfg, index, episode, extra, lead, part)
+    return entries
 
 
 def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:
@@ -151,11 +176,16 @@ def record_takeovers(cfg: TakeoverConfig) -> dict[str, Any]:
     prepare_output(cfg)
     begin = time.perf_counter()
     desc = f"takeovers ({driver.name})"
-    entries = write_episodes(cfg, _write_takeover, desc, initializer=_start_worker, initargs=(cfg,))
+    entries = write_episodes(cfg, _write_takeovers, desc, initializer=_start_worker, initargs=(cfg,))
     settings = {name: getattr(cfg, name) for name in ("driver", *TAKEOVER_RANGES)}
     manifest = write_manifest(cfg, entries, time.perf_counter() - begin, {"takeover": settings})
-    ended = sum(entry["takeover"]["drive_ended"] for entry in entries)
-    logger.info("%d of %d drives ended (contact or goal) before their takeover time", ended, len(entries))
+    ended = {entry["episode_index"] for entry in entries if entry["takeover"]["drive_ended"]}
+    logger.info(
+        "%d recordings; %d of %d drives ended (contact or goal) before their (last) takeover time",
+        len(entries),
+        len(ended),
+        cfg.episodes,
+    )
     return manifest
 
 

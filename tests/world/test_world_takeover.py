@@ -15,11 +15,12 @@ from lerobot_autotraces.dataset_contract import to_frame
 from lerobot_autotraces.envs import SocialNavEnv
 from lerobot_autotraces.eval.closed_loop_drivers import ReferenceDriver, stack_observations
 from lerobot_autotraces.world import SimulationSettings, make_scene, simulate
+from lerobot_autotraces.world.configuration_world import TakeoverConfig
 from lerobot_autotraces.world.export import MANIFEST
 from lerobot_autotraces.world.pedestrians import Crowd
 from lerobot_autotraces.world.scenes import episode_scene
 from lerobot_autotraces.world.simulate import SimulationStart
-from lerobot_autotraces.world.takeover_recordings import main
+from lerobot_autotraces.world.takeover_recordings import main, takeover_steps
 from tests.fixtures import episode_sources, refusal
 
 SHORT = SimulationSettings(max_duration_s=12.0)
@@ -52,6 +53,65 @@ def test_a_takeover_goes_on_from_the_environment_s_state_and_its_json_gives_the_
     finished = SimulationStart(start.pose, 0.0, 0.0, len(truth.scene.robot_goals), start.crowd)
     with pytest.raises(ValueError, match="no goal left"):
         simulate(truth.scene, SHORT, finished)
+
+
+def test_takeovers_every_few_seconds_and_just_before_the_drive_ended(tmp_path):
+    every = TakeoverConfig(output_dir=tmp_path, takeover_min_s=2, takeover_max_s=10, takeover_every_s=2)
+    assert takeover_steps(every, planned=10, driven=10, ended=False, fps=1) == [2, 4, 6, 8, 10]
+    # A drive that ended (contact or goal) after 7 steps: up to backoff_s (2 s) before, that moment too.
+    assert takeover_steps(every, planned=10, driven=7, ended=True, fps=1) == [2, 4, 5]
+    assert takeover_steps(every, planned=10, driven=6, ended=True, fps=1) == [2, 4]
+    assert takeover_steps(every, planned=10, driven=1, ended=True, fps=1) == [0]
+    assert takeover_steps(every, planned=20, driven=20, ended=False, fps=2) == [4, 8, 12, 16, 20]
+    once = TakeoverConfig(output_dir=tmp_path, takeover_min_s=2, takeover_max_s=10)
+    assert takeover_steps(once, planned=6, driven=6, ended=False, fps=1) == [6]
+    assert takeover_steps(once, planned=6, driven=3, ended=True, fps=1) == [1]
+
+
+@pytest.mark.slow
+def test_many_takeovers_per_drive_each_a_recording_from_the_driver_s_state(tmp_path):
+    out = tmp_path / "takeover"
+    main(
+        [
+            f"--output_dir={out}",
+            "--episodes=1",
+            "--families=street",
+            "--seed=20000",
+            "--takeover_min_s=1",
+            "--takeover_max_s=4",
+            "--takeover_every_s=1",
+            "--max_duration_s=11",
+            "--image_size=320x180",
+        ]
+    )
+    manifest = json.loads((out / MANIFEST).read_text())
+    assert manifest["takeover"]["takeover_every_s"] == 1
+    entries = manifest["files"]
+    assert [entry["takeover"]["part"] for entry in entries] == list(range(len(entries)))
+    assert [entry["takeover"]["driven_s"] for entry in entries] == [1.0, 2.0, 3.0, 4.0][: len(entries)]
+    assert len({entry["file"] for entry in entries}) == len(entries) >= 3
+    scene = episode_scene(["street"], 20000, 0)
+    env = SocialNavEnv(scene.family, robot=entries[0]["robot"])
+    observation, _ = env.reset(options={"scene": scene})
+    driver = ReferenceDriver("straight_to_goal", env.history_length)
+    driven = 0
+    for entry in entries:  # each recording opens at the driver's state after driven_s, and replays
+        while driven < entry["takeover"]["driven_s"]:  # one step a second
+            observation, *_ = env.step(driver.act(stack_observations([observation]), [env])[0])
+            driven += 1
+        np.testing.assert_array_equal(env.world_truth().pose, entry["takeover"]["start"]["pose"])
+        episode, _ = replayed_episode(out / entry["file"])
+        assert episode.duration_s == pytest.approx(11.0)
+        # The bag: the driver's whole drive so far as history, then the expert's 11 s from there.
+        lead = env.episode_log().robot[:-1]
+        poses = ScandBag(out / entry["file"]).read_streams().poses
+        np.testing.assert_allclose(poses, np.concatenate([lead, episode.robot]), atol=1e-9)
+    report = convert(
+        ConvertConfig(
+            source="scand", raw_dir=out, output_dir=tmp_path / "data", use_videos=False, test_fraction=0.0
+        )
+    )
+    assert report["files_converted"] == len(entries)
 
 
 @pytest.mark.slow
