@@ -68,11 +68,18 @@ class ValidationDrive:
     episode_time_s: float = 120.0
 
 
-def drive(out: Path, on: ValidationDrive, policy: str | None = None, baseline: str | None = None) -> dict:
-    """One method (a ceiling folder or a reference) driven on `on`'s episodes into `out` (resumable)."""
+def drive(
+    out: Path, on: ValidationDrive, policy: str | None = None, baseline: str | None = None, steer: int = 1
+) -> dict:
+    """One method (a ceiling folder or a reference) driven on `on`'s episodes into `out` (resumable),
+    steering towards predicted waypoint `steer`."""
     cfg = EvalConfig(
         closed_loop=ClosedLoopConfig(
-            tasks=on.tasks, episodes=on.episodes, seed=on.seed, episode_time_s=on.episode_time_s
+            tasks=on.tasks,
+            episodes=on.episodes,
+            seed=on.seed,
+            episode_time_s=on.episode_time_s,
+            steer_waypoint=steer,
         ),
         policy=PolicyRef(path=policy),
         baseline=baseline,

@@ -103,6 +103,8 @@ def _settings(cfg: EvalConfig) -> dict:
     }
     if cfg.policy_overrides:  # only when given: episodes run before the option existed still resume
         settings["policy_overrides"] = cfg.policy_overrides
+    if loop.steer_waypoint != 1:
+        settings["steer_waypoint"] = loop.steer_waypoint
     return settings
 
 
@@ -113,8 +115,16 @@ def _make_driver(cfg: EvalConfig, env_cfg: AutoTracesSocialNavEnv) -> Driver:
         if cfg.baseline not in REFERENCES:
             raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
         return ReferenceDriver(cfg.baseline, env_cfg.history_length)
-    steps, overrides = cfg.closed_loop.n_action_steps, cfg.policy_overrides
-    return make_driver(cfg.policy.path, env_cfg, cfg.device, cfg.trust_remote_code, steps, overrides)
+    loop, overrides = cfg.closed_loop, cfg.policy_overrides
+    return make_driver(
+        cfg.policy.path,
+        env_cfg,
+        cfg.device,
+        cfg.trust_remote_code,
+        loop.n_action_steps,
+        overrides,
+        loop.steer_waypoint,
+    )
 
 
 def _run_wave(driver: Driver, envs: list[SocialNavEnv], seeds: list[int]) -> list[tuple[dict, object, float]]:

@@ -16,7 +16,7 @@ from lerobot.policies.factory import get_policy_class, make_pre_post_processors
 from ..ceilings.ceiling_fit import is_ceiling, load_ceiling
 from ..ceilings.privileged_perception import env_perception
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv, check_policy_features
-from ..geometry import split_state
+from ..geometry import compose_actions, split_state
 from .metrics import EvalError
 from .predictors import load_policy_config, method_name, preprocessor_overrides
 
@@ -38,6 +38,25 @@ def _motion_to(points: np.ndarray) -> np.ndarray:
     heading = np.arctan2(points[:, 1], points[:, 0])
     moving = np.linalg.norm(points, axis=1) > 1e-6
     return np.stack([points[:, 0], points[:, 1], np.where(moving, heading, 0.0)], axis=1).astype(np.float32)
+
+
+def steer_towards(waypoints: np.ndarray, waypoint: int) -> np.ndarray:
+    """(B, 2) points one step ahead: along the arc that leaves the robot's heading and passes through
+    waypoint `waypoint` (1-based) of `waypoints` (B, T, 2), as far along it as the first waypoint lies
+    (pure pursuit with that waypoint as the look-ahead point). Waypoint 1 gives the first waypoint back;
+    a look-ahead point behind the robot falls back to it."""
+    first = waypoints[:, 0]
+    if waypoint == 1:
+        return first
+    ahead = waypoints[:, waypoint - 1]
+    length = np.linalg.norm(first, axis=1)
+    curvature = 2 * ahead[:, 1] / np.maximum((ahead**2).sum(axis=1), 1e-12)
+    angle = curvature * length
+    straight = np.abs(angle) < 1e-9
+    safe = np.where(straight, 1.0, curvature)
+    x = np.where(straight, length, np.sin(angle) / safe)
+    y = np.where(straight, 0.0, (1 - np.cos(angle)) / safe)
+    return np.where((ahead[:, 0] > 0)[:, None], np.stack([x, y], axis=1), first)
 
 
 class ReferenceDriver:
@@ -66,16 +85,22 @@ class ReferenceDriver:
 class CeilingDriver:
     """A ceiling `autotraces-ceiling` saved: each step it predicts the next waypoints from the state (and,
     for the privileged ceiling, the simulator's perception of the moment, read from the environment) and
-    drives to the first, facing along the way."""
+    drives one step towards waypoint `steer_waypoint` (`steer_towards`; 1: to the first), facing along the
+    way."""
 
-    def __init__(self, folder: str | Path, history_length: int) -> None:
+    def __init__(self, folder: str | Path, history_length: int, steer_waypoint: int = 1) -> None:
         self.ceiling = load_ceiling(folder)
         if self.ceiling.history_length != history_length:
             raise EvalError(
                 f"{folder}: the ceiling reads {self.ceiling.history_length} past waypoints and the "
                 f"closed-loop environment gives {history_length}: fit it on recordings of {history_length}."
             )
-        self.name = self.ceiling.name
+        if not 1 <= steer_waypoint <= self.ceiling.model.horizon:
+            raise EvalError(
+                f"--closed_loop.steer_waypoint={steer_waypoint}: {folder} predicts waypoints 1 to "
+                f"{self.ceiling.model.horizon}."
+            )
+        self.name, self.steer_waypoint = self.ceiling.name, steer_waypoint
 
     def reset(self) -> None:
         pass
@@ -87,12 +112,13 @@ class CeilingDriver:
             inputs = np.concatenate([inputs, np.stack(seen)], axis=1)
         with torch.no_grad():
             waypoints = self.ceiling.model(torch.from_numpy(inputs)).numpy()
-        return _motion_to(waypoints[:, 0].astype(np.float64))
+        return _motion_to(steer_towards(waypoints.astype(np.float64), self.steer_waypoint))
 
 
 class PolicyDriver:
     """A LeRobot checkpoint with its saved processors, called as lerobot-eval calls it: `reset()` per
-    episode, then `select_action` on one observation per step."""
+    episode, then `select_action` on one observation per step. With `steer_waypoint` > 1 it predicts the
+    whole chunk every step instead and drives one step towards that waypoint of it (`steer_towards`)."""
 
     def __init__(
         self,
@@ -102,10 +128,26 @@ class PolicyDriver:
         env_features: dict,
         n_action_steps: int | None = None,
         overrides: dict | None = None,
+        steer_waypoint: int = 1,
     ) -> None:
+        if steer_waypoint != 1 and n_action_steps not in (None, 1):
+            raise EvalError(
+                f"--closed_loop.steer_waypoint={steer_waypoint} re-plans at every step: it cannot execute "
+                f"--closed_loop.n_action_steps={n_action_steps} motions of each plan."
+            )
         if n_action_steps is not None:  # one more evaluation-only field, refused where the policy lacks it
             overrides = {**(overrides or {}), "n_action_steps": n_action_steps}
         config = load_policy_config(path, device, trust_remote_code, overrides)
+        if steer_waypoint != 1 and config.type == "diffusion":
+            raise EvalError(
+                f"--closed_loop.steer_waypoint={steer_waypoint}: a diffusion policy predicts its chunk from "
+                "the observation queue only select_action fills; steer with the first waypoint (1)."
+            )
+        horizon = getattr(config, "inference_horizon", None) or getattr(config, "chunk_size", None)
+        if horizon is not None and not 1 <= steer_waypoint <= horizon:
+            raise EvalError(
+                f"--closed_loop.steer_waypoint={steer_waypoint}: {path} predicts waypoints 1 to {horizon}."
+            )
         try:
             check_policy_features(config.input_features, env_features)
         except ValueError as err:
@@ -115,7 +157,7 @@ class PolicyDriver:
             config, pretrained_path=str(path), preprocessor_overrides=preprocessor_overrides(config, device)
         )
         self.name = method_name(config)
-        self.config = config
+        self.config, self.steer_waypoint = config, steer_waypoint
 
     def reset(self) -> None:
         self.policy.reset()
@@ -126,8 +168,11 @@ class PolicyDriver:
         batch = preprocess_observation(observation)
         batch["task"] = [env.task_description for env in envs]
         with torch.inference_mode():
-            action = self.post(self.policy.select_action(self.pre(batch)))
-        return action.float().cpu().numpy()
+            if self.steer_waypoint == 1:
+                return self.post(self.policy.select_action(self.pre(batch))).float().cpu().numpy()
+            chunk = self.post(self.policy.predict_action_chunk(self.pre(batch)))
+            waypoints = compose_actions(chunk.double().cpu())[..., :2].numpy()
+        return _motion_to(steer_towards(waypoints, self.steer_waypoint))
 
 
 def make_driver(
@@ -137,15 +182,19 @@ def make_driver(
     trust_remote_code: bool = False,
     n_action_steps: int | None = None,
     overrides: dict | None = None,
+    steer_waypoint: int = 1,
 ) -> Driver:
     """The driver `method` names: a reference (`REFERENCES`), a ceiling folder, or a LeRobot checkpoint
     (a folder or a Hub id), checked against the environment `env_cfg` describes."""
+    if method not in REFERENCES and is_ceiling(method):
+        return CeilingDriver(method, env_cfg.history_length, steer_waypoint)
     if method in REFERENCES:
+        if steer_waypoint != 1:
+            raise EvalError(f"--closed_loop.steer_waypoint={steer_waypoint}: {method} predicts no waypoints.")
         return ReferenceDriver(method, env_cfg.history_length)
-    if is_ceiling(method):
-        return CeilingDriver(method, env_cfg.history_length)
     features = env_to_policy_features(env_cfg)
-    return PolicyDriver(method, device, trust_remote_code, features, n_action_steps, overrides)
+    steps, steer = n_action_steps, steer_waypoint
+    return PolicyDriver(method, device, trust_remote_code, features, steps, overrides, steer)
 
 
 def stack_observations(observations: list[dict]) -> dict:

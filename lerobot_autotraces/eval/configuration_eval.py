@@ -16,6 +16,7 @@ CLOSED_LOOP_RANGES: dict[str, Range] = {
     "episodes": Range(1, 100_000, whole=True),
     "batch_size": Range(1, MAX_ENVS, whole=True),
     "n_action_steps": Range(1, 100, whole=True, optional=True),
+    "steer_waypoint": Range(1, 100, whole=True),
     "max_plots": Range(0, 1000, whole=True),
 }
 
@@ -68,6 +69,9 @@ class ClosedLoopConfig:
     max_plots: int = 6
     # Motions a policy executes before it re-plans (None = the checkpoint's n_action_steps).
     n_action_steps: int | None = None
+    # Each step, drive towards this predicted waypoint (1 = the first, as the data's actions; a later one
+    # steers along the arc through it, pure pursuit, re-planning every step). Ceilings and checkpoints.
+    steer_waypoint: int = 1
 
 
 @dataclass

@@ -206,6 +206,7 @@ def run_closed_loop(
                     "task": task,
                     "episodes": episodes_of(spec, families, task),
                     "n_action_steps": spec.n_action_steps if path else None,
+                    "steer_waypoint": spec.steer_waypoint if path else 1,
                 },
                 policy=PolicyRef(path=path),
                 baseline=baseline,

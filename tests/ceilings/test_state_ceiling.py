@@ -16,7 +16,7 @@ from lerobot_autotraces.ceilings.ceiling_fit import (
 )
 from lerobot_autotraces.ceilings.state_ceiling import main
 from lerobot_autotraces.envs import SocialNavEnv
-from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver
+from lerobot_autotraces.eval.closed_loop_drivers import CeilingDriver, steer_towards
 from lerobot_autotraces.eval.evaluate import main as eval_main
 from lerobot_autotraces.eval.metrics import EvalError
 from lerobot_autotraces.suites.benchmark import main as benchmark_main
@@ -106,6 +106,12 @@ def test_the_saved_ceiling_is_the_evaluated_one_and_drives_closed_loop(splits, t
     with torch.no_grad():
         first = saved.model(torch.from_numpy(batch["agent_pos"]))[0, 0].numpy()
     np.testing.assert_allclose(action[:2], first, atol=1e-6)  # it drives to its first predicted waypoint
+    steered = CeilingDriver(out / "ceiling", 8, steer_waypoint=3).act(batch, [env])[0]
+    with torch.no_grad():
+        waypoints = saved.model(torch.from_numpy(batch["agent_pos"])).numpy().astype(np.float64)
+    np.testing.assert_allclose(steered[:2], steer_towards(waypoints, 3)[0], atol=1e-6)
+    with pytest.raises(EvalError, match="steer_waypoint=6: .* predicts waypoints 1 to 5"):
+        CeilingDriver(out / "ceiling", 8, steer_waypoint=6)
 
     closed = tmp_path / "closed"
     drive = [f"--policy.path={out / 'ceiling'}", "--closed_loop.task=corridor", "--closed_loop.episodes=2"]

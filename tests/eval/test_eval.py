@@ -189,6 +189,35 @@ def test_policy_overrides_reach_the_loaded_policy_in_open_and_closed_loop(
 
 
 @pytest.mark.slow
+def test_a_checkpoint_steers_one_step_towards_a_later_waypoint_of_its_own_plan(trained):
+    from lerobot.envs.utils import env_to_policy_features
+
+    from lerobot_autotraces.envs import AutoTracesSocialNavEnv, SocialNavEnv
+    from lerobot_autotraces.eval.closed_loop_drivers import PolicyDriver, stack_observations, steer_towards
+    from lerobot_autotraces.eval.metrics import EvalError
+
+    env_cfg = AutoTracesSocialNavEnv(task="office")
+    features = env_to_policy_features(env_cfg)
+    env = SocialNavEnv(**env_cfg.gym_kwargs)
+    observation, _ = env.reset(seed=0)
+    batch = stack_observations([observation])
+    driver = PolicyDriver(trained["point"], "cpu", False, features, steer_waypoint=3)
+    driver.reset()
+    motion = driver.act(batch, [env])[0]
+    # The chunk's motions, composed again, are the predicted waypoints: the step is along the arc through
+    # the third of them, as long as the first.
+    waypoints = driver.policy.last_prediction.waypoints.double().cpu().numpy()
+    np.testing.assert_allclose(motion[:2], steer_towards(waypoints, 3)[0], atol=1e-4)
+    act = PolicyDriver(trained["act"], "cpu", False, features, steer_waypoint=2)
+    act.reset()
+    assert np.isfinite(act.act(batch, [env])).all()
+    with pytest.raises(EvalError, match="re-plans at every step"):
+        PolicyDriver(trained["point"], "cpu", False, features, n_action_steps=2, steer_waypoint=2)
+    with pytest.raises(EvalError, match="steer_waypoint=11: .* predicts waypoints 1 to 10"):
+        PolicyDriver(trained["point"], "cpu", False, features, steer_waypoint=11)
+
+
+@pytest.mark.slow
 def test_an_evaluation_time_inference_horizon_reaches_the_saved_prompt_step(trained, sample_dataset_root):
     """The saved preprocessor keeps the trained `inference_horizon`; an override must reach its prompts."""
     from lerobot.envs.utils import env_to_policy_features
