@@ -113,6 +113,7 @@ def takeover_samples(
                 history_length=history,
                 lead_in_s=args.takeover_lead_in_s,
                 takeover_every_s=args.takeover_every_s,
+                takeover_max_s=args.takeover_max_s,
                 max_duration_s=args.takeover_recording_s,
                 image_size=args.takeover_image_size,
                 overwrite=True,
@@ -154,6 +155,8 @@ class DaggerCeilingsConfig:
     takeover_every_s: float = 0.0
     # ... each recording this long at most (s; autotraces-takeover --max_duration_s).
     takeover_recording_s: float = 120.0
+    # Takeover labels: the latest takeover time (s; autotraces-takeover --takeover_max_s).
+    takeover_max_s: float = 20.0
     # Takeover recordings' image size (the ceilings read no image: a smaller one only renders faster).
     takeover_image_size: str = "1280x720"
     # The recordings' corpus seed (the collection seeds are checked against its scenes' seeds) ...
