@@ -114,6 +114,11 @@ def _make_driver(cfg: EvalConfig, env_cfg: AutoTracesSocialNavEnv) -> Driver:
     if cfg.baseline is not None:
         if cfg.baseline not in REFERENCES:
             raise EvalError(f"--baseline={cfg.baseline} has no closed-loop form; choose one of {REFERENCES}.")
+        if cfg.closed_loop.steer_waypoint != 1:
+            raise EvalError(
+                f"--closed_loop.steer_waypoint={cfg.closed_loop.steer_waypoint}: --baseline={cfg.baseline} "
+                "predicts no waypoints."
+            )
         return ReferenceDriver(cfg.baseline, env_cfg.history_length)
     loop, overrides = cfg.closed_loop, cfg.policy_overrides
     return make_driver(

@@ -91,6 +91,12 @@ def test_unknown_reference_is_named(tmp_path):
         evaluate_closed_loop(_cfg(tmp_path, "x", "goal_line"))
 
 
+def test_a_reference_asked_to_steer_towards_a_later_waypoint_is_refused_before_it_drives(tmp_path):
+    with pytest.raises(EvalError, match="steer_waypoint=2: --baseline=expert predicts no waypoints"):
+        evaluate_closed_loop(_cfg(tmp_path, "x", "expert", steer_waypoint=2))
+    assert not (tmp_path / "x" / "episodes.jsonl").exists()
+
+
 def test_a_resumed_run_draws_the_first_episodes_again(tmp_path, monkeypatch):
     from lerobot_autotraces.eval import closed_loop
 
