@@ -1,4 +1,5 @@
-"""`autotraces-convert`'s options: what a conversion reads, writes and how it runs.
+"""`autotraces-convert`'s options: what a conversion reads, writes and how it runs; and
+`autotraces-combine`'s: which converted datasets it merges into one.
 
 A leaf module (as `lerobot/configs/`), so the local and datatrove runners both read it without importing
 each other.
@@ -186,3 +187,29 @@ class ConvertConfig:
         if self.source in ("recon", "gnm", "gostanford"):
             settings["native_fps"] = self.native_rate
         return settings
+
+
+@dataclass
+class CombineConfig:
+    """`autotraces-combine`'s options."""
+
+    # Converted dataset roots, comma-separated, in order (each with meta/navigation.json and
+    # meta/episode_sources.jsonl, as autotraces-convert writes them).
+    datasets: str = ""
+    # Root of the combined dataset (written whole, or not at all).
+    output_dir: Path | None = None
+    # Repo id recorded in the combined dataset's card.
+    repo_id: str = "local/combined"
+    # Replace a dataset already at output_dir.
+    overwrite: bool = False
+
+    def __post_init__(self) -> None:
+        if len(self.roots) < 2:
+            raise ConversionError("--datasets: name at least two converted datasets, comma-separated")
+        if self.output_dir is None:
+            raise ConversionError("--output_dir is required")
+        self.output_dir = Path(self.output_dir)
+
+    @property
+    def roots(self) -> list[Path]:
+        return [Path(d.strip()) for d in self.datasets.split(",") if d.strip()]

@@ -16,6 +16,7 @@ from lerobot.datasets.aggregate import aggregate_datasets
 from lerobot.datasets.io_utils import load_info, write_info
 
 from lerobot_autotraces.dataset_contract import (
+    EPISODE_SOURCES,
     IMAGE_KEY,
     NAVIGATION_METADATA,
     STATE_KEY,
@@ -27,7 +28,6 @@ from .errors import ConversionError
 
 # Datasets merged per aggregate_datasets call.
 FAN_IN = 32
-EPISODE_SOURCES = Path("meta") / "episode_sources.jsonl"
 
 
 def aggregate_and_remove(sources: list[Path], root: Path, repo_id: str, remove: bool = True) -> Path:
@@ -88,19 +88,31 @@ def finish_split(
     converted = [(entry, shard) for entry, shard in entries if entry["status"] == "converted"]
     merge_shards([shard for _, shard in converted], root, repo_id, pool, keep_shards)
     robot = ",".join(sorted({entry["robot"] for entry, _ in converted}))
-    info = load_info(root)
-    check_navigation_matches(root, info.features, navigation)
-    info.robot_type = robot  # shards carry none: LeRobot merges only equal robot types
-    write_info(info, root)
+    check_navigation_matches(root, load_info(root).features, navigation)
     sources = [
         {"recording": entry["name"], "path": entry["path"], "robot": entry["robot"], **segment}
         for entry, _ in converted
         for segment in entry["segments"]
     ]
-    lines = [json.dumps({"episode_index": i, **source}) for i, source in enumerate(sources)]
-    (root / EPISODE_SOURCES).write_text("\n".join(lines) + "\n")
-    navigation = {**navigation, "robot": robot}
-    write_navigation_metadata(root, **navigation)
-    counts = {"recordings": len(converted), "episodes": info.total_episodes, "frames": info.total_frames}
-    write_dataset_card(root, repo_id, navigation, counts)
+    counts = publish_merged(root, repo_id, sources, {**navigation, "robot": robot}, len(converted))
     return {"written": True, "repo_id": repo_id, "robot": robot, **counts}
+
+
+def publish_merged(
+    root: Path, repo_id: str, sources: list[dict[str, Any]], navigation: dict[str, Any], recordings: int
+) -> dict[str, Any]:
+    """Write what `aggregate_datasets` does not carry into the merged dataset at `root`: the robots in
+    info.json (the merged parts carry none: LeRobot merges only equal robot types), each episode's source
+    renumbered in order, the navigation metadata and the card. Returns the card's counts."""
+    info = load_info(root)
+    info.robot_type = navigation["robot"]
+    write_info(info, root)
+    lines = [
+        json.dumps({"episode_index": i, **{k: v for k, v in source.items() if k != "episode_index"}})
+        for i, source in enumerate(sources)
+    ]
+    (root / EPISODE_SOURCES).write_text("\n".join(lines) + "\n")
+    write_navigation_metadata(root, **navigation)
+    counts = {"recordings": recordings, "episodes": info.total_episodes, "frames": info.total_frames}
+    write_dataset_card(root, repo_id, navigation, counts)
+    return counts

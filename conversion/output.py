@@ -33,6 +33,13 @@ def _running(pid: int) -> bool:
 
 def begin(out: Path, overwrite: bool) -> Path:
     """Check OUT, remove stale partial folders of dead runs, and create this run's partial folder."""
+    check_target(out, overwrite)
+    return claim_partial(out)
+
+
+def claim_partial(out: Path) -> Path:
+    """This run's `OUT.partial-<pid>`, created after removing those of dead runs; another live run's is
+    refused by its pid."""
     for stale in out.parent.glob(f"{out.name}{_PARTIAL}*"):
         pid = stale.name.rpartition(_PARTIAL)[2]
         if pid.isdigit() and int(pid) != os.getpid() and _running(int(pid)):
@@ -41,7 +48,6 @@ def begin(out: Path, overwrite: bool) -> Path:
             )
         logger.info("Removing %s, left by an interrupted run", stale)
         shutil.rmtree(stale)
-    check_target(out, overwrite)
     partial = out.parent / f"{out.name}{_PARTIAL}{os.getpid()}"
     partial.mkdir(parents=True)
     return partial

@@ -15,6 +15,8 @@ from lerobot.utils.constants import ACTION, OBS_IMAGES, OBS_STATE
 
 # Written by the converters next to LeRobot's own meta/info.json.
 NAVIGATION_METADATA = Path("meta") / "navigation.json"
+# Written by the converters too: each episode's recording (file and time span), one JSON line per episode.
+EPISODE_SOURCES = Path("meta") / "episode_sources.jsonl"
 STATE_KEY = OBS_STATE
 ACTION_KEY = ACTION
 IMAGE_KEY = f"{OBS_IMAGES}.front"

@@ -23,9 +23,8 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from ..backbones.world_vision import visible_column_angles
-from ..dataset_contract import IMAGE_SHAPE
+from ..dataset_contract import EPISODE_SOURCES, IMAGE_SHAPE
 from ..eval.configuration_eval import DatasetRef
-from ..eval.dataset_checks import EPISODE_SOURCES
 from ..eval.metrics import EvalError
 from ..eval.predictors import HorizonPrediction, Predictor
 from ..world.export import MANIFEST, bag_start_s

@@ -7,11 +7,8 @@ from pathlib import Path
 import numpy as np
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 
-from ..dataset_contract import ACTION_KEY, NAVIGATION_METADATA, STATE_KEY
+from ..dataset_contract import ACTION_KEY, EPISODE_SOURCES, NAVIGATION_METADATA, STATE_KEY
 from .metrics import EvalError
-
-# Written by the converters (conversion/merge.py): one line per episode naming the recording it came from.
-EPISODE_SOURCES = Path("meta") / "episode_sources.jsonl"
 
 
 def history_length(meta: LeRobotDatasetMetadata) -> int:
