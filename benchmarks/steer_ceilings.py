@@ -9,10 +9,11 @@ against steering at the first.
     python benchmarks/steer_ceilings.py --ceilings=outputs/dagger_ceilings/privileged/round_0 \
         --steer_waypoints=1,2,3,5 --output_dir=outputs/steer_ceilings
 
-Writes OUT/steer_ceilings.json (rewritten after every drive; drives already made are reused) and prints a
-Markdown table.
+Writes OUT/steer_ceilings.json (rewritten after every drive; drives already made, under OUT/<ceiling>/, are
+reused) and prints a Markdown table.
 """
 
+import hashlib
 import json
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
@@ -54,6 +55,14 @@ def _row(ceiling: str, steer: int, closed: Path, success: np.ndarray, first: np.
     }
 
 
+def _folder_name(ceiling: str) -> str:
+    """Its drives' folder: the path's last two parts, readable, and a digest of the whole path, so two
+    checkpoints that both end in `checkpoints/last/pretrained_model` never reuse each other's drives."""
+    path = Path(ceiling).resolve()
+    digest = hashlib.sha256(str(path).encode()).hexdigest()[:8]
+    return f"{path.parent.name}_{path.name}_{digest}"
+
+
 @command("steer_ceilings", bad_input=(ValueError,))
 def main(args: SteerCeilingsConfig) -> None:
     out, families = Path(args.output_dir), task_list(args.drive.tasks)
@@ -61,7 +70,7 @@ def main(args: SteerCeilingsConfig) -> None:
     steers = [1, *(k for k in steers if k != 1)]
     rows = []
     for ceiling in args.ceilings.split(","):
-        name = f"{Path(ceiling).parent.name}_{Path(ceiling).name}"
+        name = _folder_name(ceiling)
         first = None
         for steer in steers:
             closed = out / name / f"steer_{steer}"

@@ -176,8 +176,9 @@ def demo_suite(cfg: DemoConfig, scale: DemoScale) -> BenchmarkConfig:
         output_dir=str(cfg.output_dir),
         max_samples=scale.eval_samples,
         sensitivity_samples=scale.sensitivity_samples,
-        # One batch per horizon: a cached decoding step costs about the same for 1 or 24 samples on CPU.
-        batch_size=scale.eval_samples,
+        # One batch per horizon: a cached decoding step costs about the same for 1 or 24 samples on CPU; the
+        # sensitivity pass predicts its samples and their three withheld copies in one batch too.
+        batch_size=max(scale.eval_samples, 4 * scale.sensitivity_samples),
         closed_loop=ClosedLoopSpec(
             # None: the trained families (TRAIN_FAMILIES) and the held-out one, each its own block of seeds.
             tasks=None,

@@ -127,3 +127,17 @@ def test_trajectory_throughput_times_each_checkpoints_own_answers(sample_dataset
             parts = row["vision_s"] + row["prefill_s"] + row["decode_s"]
             assert row["trajectories_per_s"] > 0 and 0 < row["prefill_share"] < 1
             assert parts == pytest.approx(row["total_s"]) and row["decode_s"] > 0 and row["tokens"] >= 1
+
+
+def test_steering_benchmark_keeps_two_checkpoints_of_one_name_apart(tmp_path, monkeypatch):
+    """Both end in checkpoints/last/pretrained_model: each must drive in its own folder, or the second
+    would silently reuse the first one's drives."""
+    monkeypatch.syspath_prepend(str(BENCHMARKS))
+    from steer_ceilings import _folder_name
+
+    first, second = (tmp_path / run / "checkpoints" / "last" / "pretrained_model" for run in ("a", "b"))
+    assert _folder_name(str(first)) != _folder_name(str(second))
+    assert _folder_name(str(first)).startswith("last_pretrained_model_")
+    assert _folder_name(str(first)) == _folder_name(
+        str(tmp_path / "a" / "checkpoints" / ".." / "checkpoints" / "last" / "pretrained_model")
+    )

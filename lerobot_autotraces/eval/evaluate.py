@@ -67,7 +67,13 @@ from .metrics import (
 from .plots import plot_cases, plot_l2_against_horizon
 from .predictors import Predictor, expected_state, load_policy_config, make_predictor
 from .report import write_tables
-from .sensitivity import NEUTRAL, SENSITIVITY_SEED, camera_keys, measure_sensitivity
+from .sensitivity import (
+    NEUTRAL,
+    SENSITIVITY_SEED,
+    camera_keys,
+    measure_sensitivity,
+    sensitivity_batch_size,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -340,9 +346,13 @@ def _sensitivity(
         return None
     subset = indices[np.unique(np.linspace(0, len(indices) - 1, count).round().astype(int))]
     goal = columns[STATE_KEY][subset, 2 * history_length : 2 * history_length + 2].mean(axis=0)
+    cameras = camera_keys(meta.features)
+    batch_size = cfg.batch_size
+    if predictor.batch_independent:  # each batch is predicted with its withheld copies in one call
+        batch_size = sensitivity_batch_size(cfg.batch_size, history_length, bool(cameras))
     loader = torch.utils.data.DataLoader(
         torch.utils.data.Subset(dataset, subset.tolist()),
-        batch_size=cfg.batch_size,
+        batch_size=batch_size,
         num_workers=cfg.num_workers,
         collate_fn=lerobot_collate_fn,
     )
@@ -351,7 +361,7 @@ def _sensitivity(
         tqdm(loader, desc=f"sensitivity {name}"),
         cfg.all_horizons,
         history_length,
-        camera_keys(meta.features),
+        cameras,
         goal,
         partial(_batch_inputs, with_index=predictor.reads_frame_index),
     )

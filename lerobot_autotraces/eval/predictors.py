@@ -52,6 +52,9 @@ class Predictor(ABC):
     # Whether it is also handed each sample's dataset `index` (a ceiling that looks up what the simulator
     # knew of the frame); policies are not, so no method learns the frame's identity from it.
     reads_frame_index: bool = False
+    # Whether a sample's prediction depends on nothing else in its batch nor on the random state, so the
+    # input-sensitivity pass may predict a sample and its withheld copies in one call (a sampler may not).
+    batch_independent: bool = False
 
     @abstractmethod
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
@@ -63,6 +66,8 @@ class Predictor(ABC):
 
 
 class BaselinePredictor(Predictor):
+    batch_independent = True
+
     def __init__(self, name: str, history_length: int):
         self.name = name
         self.history_length = history_length
@@ -219,6 +224,9 @@ class PolicyPredictor(Predictor):
         is_autotraces = config.type == "autotraces"
         self.generates_tokens = is_autotraces and trajectory_mode(config.trajectory_mode).generates_tokens
         self.history_length, self.state_width = expected_state(config)
+        # AutoTraces decodes greedily and ACT's decoder reads no latent sample at inference; other
+        # policies (Diffusion, flow matching) draw noise per batch.
+        self.batch_independent = config.type in ("autotraces", "act")
 
     def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
         if self.config.type == "autotraces":

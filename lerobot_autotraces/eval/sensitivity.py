@@ -150,6 +150,41 @@ class SensitivityAccumulator:
         return result
 
 
+def stack_observations(observations: list[dict[str, Any]]) -> dict[str, Any]:
+    """One batch holding `observations` one after another (tensors concatenated, lists joined)."""
+    stacked: dict[str, Any] = {}
+    for key, first in observations[0].items():
+        values = [observation[key] for observation in observations]
+        if isinstance(first, torch.Tensor):
+            stacked[key] = torch.cat(values)
+        elif isinstance(first, list | tuple):
+            stacked[key] = [item for value in values for item in value]
+        elif first is None:
+            stacked[key] = None
+        else:
+            raise TypeError(f"cannot stack observation {key!r} of type {type(first).__name__}")
+    return stacked
+
+
+def split_predictions(
+    predictions: dict[int, HorizonPrediction], parts: int
+) -> list[dict[int, HorizonPrediction]]:
+    """The per-horizon predictions of a stacked batch, cut back into its `parts` equal batches."""
+    cut = {
+        h: [np.split(np.asarray(getattr(p, field)), parts) for field in ("waypoints", "executed", "tokens")]
+        for h, p in predictions.items()
+    }
+    return [
+        {h: HorizonPrediction(*(field[i] for field in fields)) for h, fields in cut.items()}
+        for i in range(parts)
+    ]
+
+
+def sensitivity_batch_size(batch_size: int, history_length: int, has_camera: bool) -> int:
+    """Samples per batch such that a batch and its withheld copies, stacked, fit in `batch_size`."""
+    return max(1, batch_size // (2 + int(has_camera) + int(history_length > 0)))
+
+
 def measure_sensitivity(
     predictor: Predictor,
     batches: Iterable[dict],
@@ -161,19 +196,24 @@ def measure_sensitivity(
     seed: int = SENSITIVITY_SEED,
 ) -> dict[str, dict[str, Any]]:
     """Re-predict `batches` normally and with each input withheld; `inputs_of(batch)` gives (truth
-    (B, T_max, 2), valid (B,), observation) as the evaluation hands them to the predictor."""
+    (B, T_max, 2), valid (B,), observation) as the evaluation hands them to the predictor. A
+    batch-independent predictor gets a batch and its withheld copies in one call (one decoding loop
+    instead of four: the longest answer sets a generation's steps), any other one call per variant."""
     accumulator = SensitivityAccumulator(horizons)
     for batch in batches:
         truth, valid, observation = inputs_of(batch)
-        normal = _seeded_predict(predictor, observation, horizons, seed)
-        withheld = {
-            part: _seeded_predict(
-                predictor,
-                withhold(observation, part, history_length, cameras, neutral_goal),
-                horizons,
-                seed,
-            )
+        variants = {"normal": observation} | {
+            part: withhold(observation, part, history_length, cameras, neutral_goal)
             for part in applicable_inputs(observation, history_length, cameras)
         }
-        accumulator.add(normal, withheld, truth, valid)
+        if predictor.batch_independent:
+            stacked = _seeded_predict(predictor, stack_observations(list(variants.values())), horizons, seed)
+            predictions = dict(zip(variants, split_predictions(stacked, len(variants)), strict=True))
+        else:
+            predictions = {
+                name: _seeded_predict(predictor, variant, horizons, seed)
+                for name, variant in variants.items()
+            }
+        normal = predictions.pop("normal")
+        accumulator.add(normal, predictions, truth, valid)
     return accumulator.summary()

@@ -9,6 +9,7 @@ from lerobot_autotraces.eval.baselines import constant_velocity, goal_line
 from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig, PolicyRef
 from lerobot_autotraces.eval.evaluate import evaluate
 from lerobot_autotraces.eval.metrics import HorizonAccumulator
+from lerobot_autotraces.eval.predictors import PolicyPredictor
 from lerobot_autotraces.geometry import compose_actions
 from tests.fixtures import TINY_ACT_ARGS, train_checkpoint
 
@@ -134,6 +135,35 @@ def test_evaluator_runs_each_checkpoint_kind(trained, sample_dataset_root, tmp_p
         assert spread["n"] == metrics["horizons"][h]["n"]
     report = (tmp_path / "metrics.md").read_text()
     assert f"| {metrics['policy']} | 5 | 6 |" in report and "camera: moved (m)" in report
+
+
+@pytest.mark.parametrize("kind", ["point", "act"])
+@pytest.mark.slow
+def test_sensitivity_predicted_with_the_withheld_copies_in_one_batch_equals_one_call_each(
+    trained, sample_dataset_root, tmp_path, kind
+):
+    """A greedy policy's sample does not depend on its batch-mates, so stacking a batch with its withheld
+    copies (what the evaluation does, to decode once instead of four times) measures the same."""
+    results = {}
+    for stacked in (True, False):
+        predictor = PolicyPredictor(trained[kind])
+        assert predictor.batch_independent
+        predictor.batch_independent = stacked
+        cfg = EvalConfig(
+            policy=PolicyRef(path=trained[kind]),
+            dataset=DatasetRef(root=sample_dataset_root),
+            output_dir=str(tmp_path / str(stacked)),
+            max_samples=6,
+            batch_size=8,
+            bootstrap_resamples=0,
+        )
+        results[stacked] = evaluate(cfg, predictor=predictor)["sensitivity"]["horizons"]
+    for h, row in results[True].items():
+        for part in ("camera", "history", "goal"):
+            assert row[part]["displacement"] == pytest.approx(
+                results[False][h][part]["displacement"], abs=1e-4
+            )
+            assert row[part]["L2"] == pytest.approx(results[False][h][part]["L2"], abs=1e-4)
 
 
 @pytest.mark.slow

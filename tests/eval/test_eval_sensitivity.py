@@ -12,7 +12,7 @@ from lerobot_autotraces.eval.configuration_eval import DatasetRef, EvalConfig
 from lerobot_autotraces.eval.evaluate import evaluate
 from lerobot_autotraces.eval.metrics import EvalError, prediction_spread
 from lerobot_autotraces.eval.predictors import HorizonPrediction, Predictor
-from lerobot_autotraces.eval.sensitivity import withhold
+from lerobot_autotraces.eval.sensitivity import measure_sensitivity, sensitivity_batch_size, withhold
 
 INPUTS = ("camera", "history", "goal")
 
@@ -155,3 +155,54 @@ def test_sensitivity_samples_zero_disables_and_negative_is_refused(sample_datase
     with pytest.raises(EvalError, match=r"--sensitivity_samples must be .* in \[0, 100000\], got -1\."):
         _eval(sample_dataset_root, tmp_path / "refused", sensitivity_samples=-1)
     assert not (tmp_path / "refused").exists()
+
+
+class ReadsEverything(TexturePredictor):
+    """Reads the camera, the history and the goal, one sample at a time; counts its calls."""
+
+    name = "reads_everything"
+
+    def __init__(self, batch_independent: bool):
+        self.batch_independent = batch_independent
+        self.calls: list[int] = []
+
+    def predict(self, batch: dict, horizons: list[int]) -> dict[int, HorizonPrediction]:
+        self.calls.append(len(batch["task"]))
+        out = super().predict(batch, horizons)
+        state = batch[STATE_KEY][:, -1].numpy()  # (B, 2L+2): L = 2 past waypoints, then the goal
+        shift = (state[:, :4].sum(axis=1) * 0.1 + state[:, 4] * 0.01)[:, None, None]
+        return {h: HorizonPrediction(p.waypoints + shift, p.executed, p.tokens) for h, p in out.items()}
+
+
+def test_a_batch_independent_method_is_measured_in_one_call_per_batch_with_the_same_result():
+    generator = torch.Generator().manual_seed(0)
+    batches = [
+        {
+            IMAGE_KEY: torch.rand(size, 2, 3, 4, 5, generator=generator),
+            STATE_KEY: torch.randn(size, 2, 6, generator=generator),
+            "task": [f"go {i}" for i in range(size)],
+            "truth": torch.randn(size, 10, 2, generator=generator).numpy(),
+        }
+        for size in (3, 2)
+    ]
+
+    def inputs_of(batch):
+        observation = {k: v for k, v in batch.items() if k != "truth"}
+        return batch["truth"], np.full(len(batch["task"]), 10), observation
+
+    results = {}
+    for independent in (False, True):
+        predictor = ReadsEverything(independent)
+        results[independent] = measure_sensitivity(
+            predictor, batches, [5, 10], 2, [IMAGE_KEY], np.array([3.0, 1.0]), inputs_of
+        )
+        assert predictor.calls == ([12, 8] if independent else [3, 3, 3, 3, 2, 2, 2, 2])
+    for h in ("5", "10"):
+        stacked, separate = results[True][h], results[False][h]
+        assert stacked["L2"] == pytest.approx(separate["L2"])
+        for part in INPUTS:
+            assert stacked[part] == pytest.approx(separate[part])
+    for part in INPUTS:  # it reads every input, so every input moves it
+        assert results[True]["10"][part]["displacement"] > 0.001
+    assert sensitivity_batch_size(24, 2, True) == 6 and sensitivity_batch_size(24, 0, False) == 12
+    assert sensitivity_batch_size(3, 2, True) == 1
