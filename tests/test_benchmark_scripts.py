@@ -141,3 +141,26 @@ def test_steering_benchmark_keeps_two_checkpoints_of_one_name_apart(tmp_path, mo
     assert _folder_name(str(first)) == _folder_name(
         str(tmp_path / "a" / "checkpoints" / ".." / "checkpoints" / "last" / "pretrained_model")
     )
+
+
+@pytest.mark.slow
+def test_sensitivity_pass_benchmark_times_both_passes_and_finds_them_equal(sample_dataset_root, tmp_path):
+    policy, pre, post, _ = build(sample_dataset_root, trajectory_mode="point")
+    for part in (policy, pre, post):
+        part.save_pretrained(tmp_path / "point")
+    out = tmp_path / "pass"
+    _run(
+        "sensitivity_pass.py",
+        f"--policy_path={tmp_path / 'point'}",
+        f"--dataset_root={sample_dataset_root}",
+        "--samples=4",
+        "--batch_size=8",
+        "--horizons=[2,4]",
+        f"--output_dir={out}",
+        backbone=None,
+    )
+    result = json.loads((out / "sensitivity_pass.json").read_text())
+    assert set(result["seconds"]) == {"no_pass", "stacked", "one_call_per_variant"}
+    assert all(seconds > 0 for seconds in result["seconds"].values())
+    assert result["largest_displacement_difference_m"] < 1e-4
+    assert set(result["displacement_m"]) == {"2", "4"}
