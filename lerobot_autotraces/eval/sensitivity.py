@@ -74,8 +74,13 @@ def withhold(
 
 def applicable_inputs(observation: dict[str, Any], history_length: int, cameras: Iterable[str]) -> list[str]:
     """The inputs a batch has to withhold: no camera key, or L = 0, leaves that input out (n/a)."""
+    return inputs_to_withhold(history_length, any(key in observation for key in cameras))
+
+
+def inputs_to_withhold(history_length: int, has_camera: bool) -> list[str]:
+    """The withheld inputs of data with `history_length` past waypoints, with or without a camera."""
     parts = []
-    if any(key in observation for key in cameras):
+    if has_camera:
         parts.append("camera")
     if history_length > 0:
         parts.append("history")
@@ -182,7 +187,7 @@ def split_predictions(
 
 def sensitivity_batch_size(batch_size: int, history_length: int, has_camera: bool) -> int:
     """Samples per batch such that a batch and its withheld copies, stacked, fit in `batch_size`."""
-    return max(1, batch_size // (2 + int(has_camera) + int(history_length > 0)))
+    return max(1, batch_size // (1 + len(inputs_to_withhold(history_length, has_camera))))
 
 
 def measure_sensitivity(
