@@ -10,7 +10,6 @@ frames per second (output frames at --fps, i.e. one per second of recording by d
 import json
 import os
 import platform
-import shutil
 import subprocess
 import sys
 import time
@@ -77,12 +76,12 @@ def generate(cfg: BenchmarkConfig, raw: Path) -> None:
 def main(cfg: BenchmarkConfig) -> None:
     raw, out = cfg.work_dir / "raw", cfg.work_dir / "out"
     generate(cfg, raw)
-    shutil.rmtree(out, ignore_errors=True)
-    command = [
+    command = [  # --overwrite replaces an earlier conversion there, and only a conversion
         str(Path(sys.executable).parent / "autotraces-convert"),
         "--source=scand",
         f"--raw_dir={raw}",
         f"--output_dir={out}",
+        "--overwrite=true",
         f"--workers={cfg.workers}",
         f"--use_videos={str(cfg.use_videos).lower()}",
     ]

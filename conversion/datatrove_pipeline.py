@@ -43,6 +43,8 @@ SETTINGS_FILE = "settings.json"
 ENTRY_STATUSES = ("converted", "failed", "empty")
 # What a finished run leaves in the work folder; a new run clears them (old completion markers included).
 LOG_FOLDERS = ("logs", "logs_aggregate", "slurm_logs")
+# Marks a work folder as this converter's, so that its log folders may be replaced by a later run.
+WORK_MARKER = "autotraces-work.txt"
 
 
 class WorkFolder:
@@ -264,11 +266,17 @@ def _prepare(cfg: ConvertConfig, shard_plan: ShardPlan, tasks: int) -> Path:
             )
         logger.info("Resuming the conversion in %s", work)
         return work
-    if work.exists() and any(p.name not in LOG_FOLDERS for p in work.iterdir()):
+    if work.exists() and any(p.name not in (*LOG_FOLDERS, WORK_MARKER) for p in work.iterdir()):
         raise ConversionError(f"{work} exists and is not a conversion work folder; choose another --work_dir")
+    if work.exists() and any(work.iterdir()) and not (work / WORK_MARKER).is_file():
+        raise ConversionError(
+            f"{work} holds log folders this converter did not write ({', '.join(LOG_FOLDERS)} are replaced "
+            "on each run); choose another --work_dir"
+        )
     for logs in LOG_FOLDERS:  # a finished run's: their completion markers would skip this run's tasks
         shutil.rmtree(work / logs, ignore_errors=True)
     work.mkdir(parents=True, exist_ok=True)
+    (work / WORK_MARKER).write_text("Written by autotraces-convert; the next run replaces its logs.\n")
     path.write_text(json.dumps(settings, indent=2))
     return work
 

@@ -12,7 +12,7 @@ from lerobot.configs.train import TRAIN_CONFIG_NAME
 from lerobot.utils.constants import TRAINING_STEP
 from tqdm import tqdm
 
-from .owned_paths import check_owned, remove_owned
+from .owned_paths import UnsafeRemoval, check_owned, remove_owned
 
 logger = logging.getLogger(__name__)
 
@@ -176,6 +176,12 @@ def train_method(
     else:
         if run_dir.exists():
             # Killed before its first checkpoint: lerobot-train refuses an existing output dir.
+            if saved := sorted(run_dir.glob("checkpoints/*/pretrained_model/model.safetensors")):
+                raise UnsafeRemoval(
+                    f"{name}: {run_dir} holds a saved model ({saved[-1].parent}) but no complete training "
+                    "state to resume from; the suite never deletes saved checkpoints: move that folder away "
+                    "or give the method another name"
+                )
             logger.info("%s: removing the run in %s, which saved no checkpoint", name, run_dir)
             remove_owned(run_dir, root)
         remove_owned(log, root)

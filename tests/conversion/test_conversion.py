@@ -422,9 +422,14 @@ def test_output_is_atomic_and_reruns_clean_up(tmp_path, monkeypatch):
     out = tmp_path / "out"
     stale = tmp_path / "out.partial-999999999"  # a killed run's folder: its process is gone
     (stale / "shards").mkdir(parents=True)
+    (stale / "autotraces-partial.txt").write_text("")
+    similar = tmp_path / "out.partial-notes"  # a user's folder of a similar name: never touched
+    similar.mkdir()
     (out / "train" / "meta").mkdir(parents=True)  # a run killed while moving: splits, no report
     (out / "train" / NAVIGATION_METADATA).write_text("{}")
-    convert(config(tmp_path, test_fraction=0.0), [Synthetic("a", duration_s=12.0)])
+    with pytest.raises(ConversionError, match="already holds train; pass --overwrite=true"):
+        convert(config(tmp_path, test_fraction=0.0), [Synthetic("a", duration_s=12.0)])
+    convert(config(tmp_path, test_fraction=0.0, overwrite=True), [Synthetic("a", duration_s=12.0)])
     assert not stale.exists() and (out / "conversion_report.json").is_file() and not (out / "test").exists()
     assert LeRobotDataset("x", root=out / "train").num_episodes == 1
     with pytest.raises(ConversionError, match="--overwrite=true"):
@@ -437,7 +442,7 @@ def test_output_is_atomic_and_reruns_clean_up(tmp_path, monkeypatch):
     data = columns(out / "train")
     first_x = data["pose"][np.flatnonzero(data["frame_index"] == 0), 0]
     np.testing.assert_allclose(first_x, [0.0, 3.0, 0.0, 3.0, 0.0], atol=1e-4)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "out.partial-notes"]
 
 
 def _spot_bag(path: Path, robot: str, seconds: float = 16.0) -> Path:
@@ -586,3 +591,15 @@ def test_push_to_hub_pushes_each_split_with_lerobots_push_and_the_autotraces_car
     assert "AutoTraces navigation contract" in cards["someone/walks_test"]
     test_card = cards["someone/walks_test"]
     assert "- navigation" in test_card and "The **test** split" in test_card
+
+
+def test_overwrite_never_replaces_a_split_folder_that_is_not_a_conversion(tmp_path):
+    out = tmp_path / "out"
+    mine = out / "train" / "notes.txt"  # e.g. --output_dir at a project folder with a train/ of its own
+    mine.parent.mkdir(parents=True)
+    mine.write_text("keep")
+    for overwrite in (False, True):
+        with pytest.raises(ConversionError, match="not a conversion output"):
+            convert(config(tmp_path, test_fraction=0.0, overwrite=overwrite), [Synthetic("a")])
+    assert mine.read_text() == "keep"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]

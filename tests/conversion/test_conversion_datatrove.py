@@ -75,7 +75,8 @@ def test_datatrove_writes_what_the_local_executor_writes(world_bags, tmp_path):
     assert report["files_converted"] == 4
     assert_same_conversion(tmp_path / "local", tmp_path / "dt")
     work = tmp_path / "dt.datatrove"
-    assert sorted(p.name for p in work.iterdir()) == ["logs"]  # shards consumed; logs and markers kept
+    # Shards consumed; logs and the marker that lets the next run replace them kept.
+    assert sorted(p.name for p in work.iterdir()) == [datatrove_pipeline.WORK_MARKER, "logs"]
     assert sorted(p.name for p in (work / "logs" / "completions").iterdir()) == ["00000", "00001"]
     # A new run into another OUT starts over: the old completion markers do not skip its tasks.
     again = convert(_config(world_bags, tmp_path / "dt", executor="datatrove", tasks=2, overwrite=True))
@@ -124,6 +125,15 @@ def test_a_work_folder_of_other_settings_is_refused(world_bags, tmp_path, monkey
         convert(_config(world_bags, tmp_path / "out", executor="datatrove", tasks=2))
     with pytest.raises(ConversionError, match=r"other fps, tasks; rerun it with the same options"):
         convert(_config(world_bags, tmp_path / "out", executor="datatrove", tasks=3, fps=2))
+
+
+def test_log_folders_the_converter_did_not_write_are_kept(world_bags, tmp_path):
+    work = tmp_path / "job"
+    (work / "slurm_logs").mkdir(parents=True)  # e.g. the user's own sbatch output
+    (work / "slurm_logs" / "job.out").write_text("mine")
+    with pytest.raises(ConversionError, match="log folders this converter did not write"):
+        convert(_config(world_bags, tmp_path / "out", executor="datatrove", tasks=2, work_dir=work))
+    assert (work / "slurm_logs" / "job.out").read_text() == "mine"
 
 
 def _raise(*args):

@@ -169,6 +169,16 @@ def test_a_run_that_saved_no_checkpoint_is_removed_but_not_what_it_links_to(tmp_
     assert started == [False] and _intact(victim)
 
 
+def test_a_run_with_a_saved_model_but_no_training_state_is_never_removed(tmp_path):
+    runs = tmp_path / "out" / "runs"
+    model = runs / "point" / "checkpoints" / "000100" / "pretrained_model" / "model.safetensors"
+    model.parent.mkdir(parents=True)  # e.g. training_state/ pruned to save disk, or a copied-in run
+    model.write_bytes(b"weights")
+    with pytest.raises(UnsafeRemoval, match="holds a saved model"):
+        train_method("point", ["--steps=2"], "local/none", str(tmp_path), runs / "point", runs_root=runs)
+    assert model.read_bytes() == b"weights"
+
+
 def test_remove_owned_removes_only_what_lies_strictly_inside_its_root(tmp_path, victim):
     root = tmp_path / "out" / "runs"
     (root / "run" / "checkpoints").mkdir(parents=True)
