@@ -5,8 +5,8 @@
 
 LeRobot's `aggregate_datasets` merges the frames and videos; this adds what it does not carry: the
 navigation metadata (the datasets must agree on what `observation.state` and `action` mean), the
-episode provenance every evaluation groups by, and the dataset card. Rationales are not carried: run
-`autotraces-annotate` on the result.
+episode provenance every evaluation groups by, and the dataset card. Rationales are not carried (an
+annotated source is combined without them): run `autotraces-annotate` on the result.
 """
 
 import json
@@ -15,7 +15,9 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-from lerobot.datasets.io_utils import load_info, write_info
+import pyarrow.parquet as pq
+from lerobot.datasets.io_utils import load_info, write_info, write_table_one_row_group_per_episode
+from lerobot.datasets.language import LANGUAGE_COLUMNS
 
 from lerobot_autotraces.cli import command
 from lerobot_autotraces.dataset_contract import (
@@ -129,14 +131,25 @@ def _check_output(out: Path, roots: list[Path], overwrite: bool) -> None:
 
 
 def _staged(root: Path, stage: Path) -> Path:
-    """A view of `root` whose info.json carries no robot type (LeRobot merges only equal robot types):
-    its meta/ copied, its data and videos linked."""
+    """A view of `root` whose info.json carries no robot type (LeRobot merges only equal robot types) and
+    no rationales (an annotated and a plain dataset differ in their language columns, which LeRobot
+    refuses to merge): its meta/ copied, its videos linked, its data linked or, where annotated, rewritten
+    without the language columns."""
     stage.mkdir(parents=True)
     shutil.copytree(root / "meta", stage / "meta")
-    for name in ("data", "videos"):
-        if (root / name).exists():
-            (stage / name).symlink_to((root / name).resolve(), target_is_directory=True)
+    if (root / "videos").exists():
+        (stage / "videos").symlink_to((root / "videos").resolve(), target_is_directory=True)
     info = load_info(stage)
+    rationales = [name for name in LANGUAGE_COLUMNS if name in info.features]
+    if rationales:
+        for shard in sorted((root / "data").rglob("*.parquet")):
+            target = stage / shard.relative_to(root)
+            target.parent.mkdir(parents=True, exist_ok=True)
+            write_table_one_row_group_per_episode(pq.read_table(shard).drop_columns(rationales), target)
+        for name in rationales:
+            del info.features[name]
+    else:
+        (stage / "data").symlink_to((root / "data").resolve(), target_is_directory=True)
     info.robot_type = None
     write_info(info, stage)
     return stage
@@ -174,10 +187,8 @@ def combine(cfg: CombineConfig) -> dict[str, Any]:
 
 
 @command("autotraces-combine", bad_input=(ConversionError,))
-def main(cfg: CombineConfig) -> dict[str, Any]:
-    result = combine(cfg)
-    print(json.dumps(result))
-    return result
+def main(cfg: CombineConfig) -> None:
+    print(json.dumps(combine(cfg)))
 
 
 if __name__ == "__main__":

@@ -57,19 +57,20 @@ def _decoding_problem(err: DecodingError) -> tuple[str, str]:
 def command(name: str, bad_input: tuple[type[BaseException], ...] = ()) -> Callable:
     """Turn `main(cfg: SomeConfig)` into the command `name`: `main(args=None)` parses `args` (default:
     the command line) into SomeConfig and runs it; the `bad_input` exceptions (raised while parsing or
-    running) end it through `refuse`."""
+    running) end it through `refuse`. It returns None whatever the body returns: a console script exits
+    with `sys.exit(main())`, so any other value would end a successful run with status 1."""
 
-    def decorate(body: Callable[[Any], Any]) -> Callable[[list[str] | None], Any]:
+    def decorate(body: Callable[[Any], Any]) -> Callable[[list[str] | None], None]:
         hints = typing.get_type_hints(body)
         config_class = hints[next(iter(k for k in hints if k != "return"))]
 
         @functools.wraps(body)
-        def main(args: list[str] | None = None) -> Any:
+        def main(args: list[str] | None = None) -> None:
             os.environ.setdefault("SVT_LOG", SVT_LOG_LEVEL)  # before any encoder starts, workers inherit it
             init_logging()
             try:
                 cfg = draccus.parse(config_class, args=args)
-                return body(cfg)
+                body(cfg)
             except DecodingError as err:  # an option value of the wrong type (`--episodes=1.5`)
                 key, message = _decoding_problem(err)
                 refuse(name, f"--{key}: {message}" if key else message)

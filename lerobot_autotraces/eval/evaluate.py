@@ -347,9 +347,7 @@ def _sensitivity(
     subset = indices[np.unique(np.linspace(0, len(indices) - 1, count).round().astype(int))]
     goal = columns[STATE_KEY][subset, 2 * history_length : 2 * history_length + 2].mean(axis=0)
     cameras = camera_keys(meta.features)
-    batch_size = cfg.batch_size
-    if predictor.batch_independent:  # each batch is predicted with its withheld copies in one call
-        batch_size = sensitivity_batch_size(cfg.batch_size, history_length, bool(cameras))
+    batch_size = sensitivity_batch_size(predictor, cfg.batch_size, history_length, bool(cameras))
     loader = torch.utils.data.DataLoader(
         torch.utils.data.Subset(dataset, subset.tolist()),
         batch_size=batch_size,

@@ -155,8 +155,8 @@ class SensitivityAccumulator:
         return result
 
 
-def stack_observations(observations: list[dict[str, Any]]) -> dict[str, Any]:
-    """One batch holding `observations` one after another (tensors concatenated, lists joined)."""
+def concatenate_batches(observations: list[dict[str, Any]]) -> dict[str, Any]:
+    """One batch holding the batches `observations` one after another (tensors concatenated, lists joined)."""
     stacked: dict[str, Any] = {}
     for key, first in observations[0].items():
         values = [observation[key] for observation in observations]
@@ -185,8 +185,13 @@ def split_predictions(
     ]
 
 
-def sensitivity_batch_size(batch_size: int, history_length: int, has_camera: bool) -> int:
-    """Samples per batch such that a batch and its withheld copies, stacked, fit in `batch_size`."""
+def sensitivity_batch_size(
+    predictor: Predictor, batch_size: int, history_length: int, has_camera: bool
+) -> int:
+    """Samples per batch of the pass: for a predictor `measure_sensitivity` stacks, so that a batch and its
+    withheld copies fit in `batch_size` together; for any other, `batch_size` (one call per variant)."""
+    if not predictor.batch_independent:
+        return batch_size
     return max(1, batch_size // (1 + len(inputs_to_withhold(history_length, has_camera))))
 
 
@@ -212,7 +217,7 @@ def measure_sensitivity(
             for part in applicable_inputs(observation, history_length, cameras)
         }
         if predictor.batch_independent:
-            stacked = _seeded_predict(predictor, stack_observations(list(variants.values())), horizons, seed)
+            stacked = _seeded_predict(predictor, concatenate_batches(list(variants.values())), horizons, seed)
             predictions = dict(zip(variants, split_predictions(stacked, len(variants)), strict=True))
         else:
             predictions = {

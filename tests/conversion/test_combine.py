@@ -11,9 +11,10 @@ from lerobot.datasets import LeRobotDataset
 from conversion.combine import CombineConfig, combine, main
 from conversion.convert import convert
 from conversion.errors import ConversionError
+from lerobot_autotraces.cot.writer import write_rationales
 from lerobot_autotraces.dataset_contract import read_navigation_metadata
 from tests.conversion.test_conversion import Synthetic, columns, config
-from tests.fixtures import episode_sources, refusal
+from tests.fixtures import episode_sources, refusal, run_cli
 
 
 @pytest.fixture(scope="module")
@@ -63,6 +64,29 @@ def test_combined_dataset_keeps_every_frame_its_provenance_and_meaning(converted
     assert sorted(p.name for p in tmp.iterdir() if p.name.startswith("combined")) == ["combined"]
     card = (out / "README.md").read_text()
     assert "jackal,spot" in card and "3 source recordings, 3 episodes" in card
+
+
+def test_the_command_exits_0_and_prints_its_counts(converted):
+    tmp, roots = converted
+    result = run_cli(
+        "autotraces-combine", f"--datasets={roots['a']},{roots['b']}", f"--output_dir={tmp / 'cli'}"
+    )
+    assert result.returncode == 0, result.stderr[-2000:]
+    assert json.loads(result.stdout.strip().splitlines()[-1])["episodes"] == 3
+
+
+def test_an_annotated_dataset_combines_with_a_plain_one_without_its_rationales(converted):
+    tmp, roots = converted
+    annotated = shutil.copytree(roots["b"], tmp / "annotated_b")  # e.g. a suite's train split, annotated
+    write_rationales(annotated, {0: "Go straight: the corridor is clear."}, [0], "cot")
+    assert LeRobotDataset("x", root=annotated).meta.has_language_columns
+    out = tmp / "combined_annotated"
+    result = combine(CombineConfig(datasets=f"{roots['a']},{annotated}", output_dir=out))
+    dataset = LeRobotDataset("x", root=out)
+    assert (result["frames"], dataset.num_frames) == (33, 33) and not dataset.meta.has_language_columns
+    combined, plain = columns(out), columns(roots["b"])
+    np.testing.assert_array_equal(combined["action"][11:], plain["action"])
+    assert LeRobotDataset("x", root=annotated).meta.has_language_columns  # the source keeps its rationales
 
 
 def test_contradicting_overlapping_or_repeated_datasets_are_refused_with_nothing_written(converted, capsys):

@@ -204,5 +204,8 @@ def test_a_batch_independent_method_is_measured_in_one_call_per_batch_with_the_s
             assert stacked[part] == pytest.approx(separate[part])
     for part in INPUTS:  # it reads every input, so every input moves it
         assert results[True]["10"][part]["displacement"] > 0.001
-    assert sensitivity_batch_size(24, 2, True) == 6 and sensitivity_batch_size(24, 0, False) == 12
-    assert sensitivity_batch_size(3, 2, True) == 1
+    stacks, calls_each = ReadsEverything(True), ReadsEverything(False)
+    assert sensitivity_batch_size(stacks, 24, 2, True) == 6  # 6 + 3 withheld copies of 6 = 24
+    assert sensitivity_batch_size(stacks, 24, 0, False) == 12
+    assert sensitivity_batch_size(stacks, 3, 2, True) == 1
+    assert sensitivity_batch_size(calls_each, 24, 2, True) == 24  # one call per variant: the batch as asked

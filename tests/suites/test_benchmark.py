@@ -207,7 +207,7 @@ def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
     or a rewritten dataset: evaluated again, and the log says which setting differs."""
     import shutil
 
-    from lerobot_autotraces.suites.benchmark import _evaluate_once, _evaluation_key
+    from lerobot_autotraces.suites.evaluation_cache import evaluate_once, evaluation_key
 
     root = tmp_path / "data"
     shutil.copytree(sample_dataset_root, root)
@@ -218,8 +218,8 @@ def test_a_finished_evaluation_is_reused_only_for_what_decided_its_numbers(
     def run(baseline="constant_velocity", max_samples=6):
         caplog.clear()
         with caplog.at_level("INFO"):
-            key = _evaluation_key(None, baseline, data, [5], max_samples, None, None)
-            metrics = _evaluate_once("method", None, key, data, out, cfg)
+            key = evaluation_key(None, baseline, data, [5], max_samples, None, None)
+            metrics = evaluate_once("method", None, key, data, out, cfg)
         return metrics, caplog.text
 
     first, _ = run()
