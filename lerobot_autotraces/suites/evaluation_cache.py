@@ -84,14 +84,29 @@ def evaluate_once(
     cfg: BenchmarkConfig,
     root: Path | None = None,
 ) -> dict:
-    """The metrics of the evaluation `key` (`_evaluation_key`) describes: reused when complete, else
-    (re)computed (an incomplete evaluation is removed first, only if it lies inside `root`, default the
-    suite's eval/)."""
-    root = eval_root(cfg) if root is None else root
-    check_owned(out, root)
+    """The metrics of the evaluation `key` (`evaluation_key`) describes: reused when complete, else
+    (re)computed by `compute_evaluation`."""
+    check_owned(out, eval_root(cfg) if root is None else root)
     finished = finished_evaluation(out, key, name)
     if finished is not None:
         return finished
+    return compute_evaluation(name, predictor, key, dataset, out, cfg, root)
+
+
+def compute_evaluation(
+    name: str,
+    predictor: Predictor | None,
+    key: dict,
+    dataset: DatasetSpec,
+    out: Path,
+    cfg: BenchmarkConfig,
+    root: Path | None = None,
+) -> dict:
+    """Evaluate `key` into `out` and store the key beside its metrics; what an earlier, incomplete or
+    different evaluation left there is removed first, only if it lies inside `root` (default: the
+    suite's eval/)."""
+    root = eval_root(cfg) if root is None else root
+    check_owned(out, root)
     if out.exists():
         logger.info("%s: re-running the evaluation in %s", name, out)
         remove_owned(out, root)
