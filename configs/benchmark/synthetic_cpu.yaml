@@ -5,7 +5,8 @@
 # held-out `office` family (>= 200 samples each) -> claims with paired intervals, learning curves on val
 # -> closed loop on every trained family and the held-out `office`, with a closed-loop learning curve of
 # `point` and ACT on validation seeds. Sized for 2 hours on 2 cores before the closed loop covered the trained
-# families and drew learning curves (BENCHMARKS.md); those add roughly 25-35 min (not yet measured).
+# families and drew learning curves (BENCHMARKS.md); those add roughly 25-35 min, and ACT's 1,000 steps about
+# 12 min more than the 400 it was measured with (not yet measured together).
 # Every AutoTraces run sees through the random vision tower (`smollm2-scratch`) these numbers were measured
 # with; the world-pretrained frozen one (`smollm2`, the library default) is compared with it on validation
 # in configs/benchmark/perception_validation.yaml first.
@@ -63,10 +64,11 @@ methods:
                  --policy.backbone=smollm2-scratch, --policy.video_frames=4, --policy.optimizer_lr=0.0003, --steps=40,
                  --save_freq=20, --batch_size=2, --num_workers=0, --log_freq=10, --policy.device=cpu,
                  --policy.push_to_hub=false]
-  - name: act                          # 400 steps x batch 8
-    learning_curve: true
+  - name: act                          # 1,000 steps x batch 8 at LeRobot's default rate (1e-5): both chosen on
+    learning_curve: true               # this world's validation split (act_budget_validation.yaml; the
+    # published numbers in BENCHMARKS.md are from 400 x 8, before that choice)
     train_args: [--policy.type=act, --policy.pretrained_backbone_weights=null, --policy.chunk_size=20,
-                 --policy.n_action_steps=20, --steps=400, --save_freq=100, --batch_size=8, --num_workers=0,
+                 --policy.n_action_steps=20, --steps=1000, --save_freq=200, --batch_size=8, --num_workers=0,
                  --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
   - name: diffusion                    # 200 steps x batch 8 (~5.5 s a step on 2 cores: 400 would take 37 min)
     train_args: [--policy.type=diffusion, --policy.horizon=24, --policy.n_action_steps=20, --policy.n_obs_steps=2,
@@ -98,7 +100,7 @@ claims:
 # within a family (none is a recording's scene seed: checked before training); every policy executes 5 of
 # its motions, then re-plans. Paired differences to autotraces-point, and of every method to each reference,
 # per family. Closed-loop learning curve: `point` and ACT drive 2 validation episodes (seeds 5000, 5001) of
-# each trained family at every checkpoint they save (point: 25, 50, 75, 100; ACT: 100, ..., 400), plotted
+# each trained family at every checkpoint they save (point: 25, 50, 75, 100; ACT: 200, ..., 1000), plotted
 # beside the open-loop curve in learning_curve.png.
 closed_loop: {episodes: 16, trained_episodes: 8, seed: 1000, episode_time_s: 120, batch_size: 8,
               n_action_steps: 5, methods: [autotraces-point, llava-video-text, act, diffusion],
