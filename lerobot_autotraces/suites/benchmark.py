@@ -39,10 +39,9 @@ from ..world.synthetic_data import prepare_synthetic_data
 from .claims import check_claim, claims_table
 from .closed_loop_suite import run_closed_loop
 from .configuration_suite import BenchmarkConfig, DatasetSpec, MethodSpec
-from .evaluation_cache import compute_evaluation, evaluation_key, finished_evaluation
+from .evaluation_cache import evaluation_key, reusable_evaluation, run_evaluation
 from .fitted_ceilings import CEILINGS, ceiling_data, fitted_ceiling
 from .learning_curves import closed_loop_curve, learning_curve
-from .owned_paths import check_owned
 from .suite_checks import check_suite
 from .suite_layout import closed_loop_root, eval_root, is_trained, runs_root
 from .training_runs import resolve_checkpoint_refs, train_method
@@ -80,8 +79,7 @@ def evaluate_method(
         key = evaluation_key(
             checkpoint, method.baseline, test, horizons, cfg.max_samples, overrides, sensitivity, fitted_on
         )
-        check_owned(out, eval_root(cfg))
-        finished = finished_evaluation(out, key, method.name)
+        finished = reusable_evaluation(out, key, method.name, eval_root(cfg))
         if finished is not None:
             results.append(finished)
             continue
@@ -90,7 +88,7 @@ def evaluate_method(
         if method.baseline in CEILINGS:  # the privileged one looks up each test set's frames
             ceiling = ceiling or load_ceiling(fitted_ceiling(method, cfg))
             predictor = ceiling_predictor(ceiling, DatasetRef(root=test.root, repo_id=test.repo_id))
-        results.append(compute_evaluation(method.name, predictor, key, test, out, cfg))
+        results.append(run_evaluation(method.name, predictor, key, test, out, cfg))
     return results
 
 

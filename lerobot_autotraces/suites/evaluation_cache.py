@@ -75,6 +75,17 @@ def finished_evaluation(out: Path, key: dict, name: str) -> dict | None:
     return metrics
 
 
+def reusable_evaluation(out: Path, key: dict, name: str, root: Path) -> dict | None:
+    """The metrics stored in `out` if they were made with exactly `key`; else None, and what an earlier,
+    incomplete or different evaluation left there is removed (only if `out` lies inside `root`)."""
+    check_owned(out, root)
+    finished = finished_evaluation(out, key, name)
+    if finished is None and out.exists():
+        logger.info("%s: re-running the evaluation in %s", name, out)
+        remove_owned(out, root)
+    return finished
+
+
 def evaluate_once(
     name: str,
     predictor: Predictor | None,
@@ -85,31 +96,15 @@ def evaluate_once(
     root: Path | None = None,
 ) -> dict:
     """The metrics of the evaluation `key` (`evaluation_key`) describes: reused when complete, else
-    (re)computed by `compute_evaluation`."""
-    check_owned(out, eval_root(cfg) if root is None else root)
-    finished = finished_evaluation(out, key, name)
-    if finished is not None:
-        return finished
-    return compute_evaluation(name, predictor, key, dataset, out, cfg, root)
+    computed into `out` (inside `root`, default the suite's eval/)."""
+    finished = reusable_evaluation(out, key, name, eval_root(cfg) if root is None else root)
+    return finished if finished is not None else run_evaluation(name, predictor, key, dataset, out, cfg)
 
 
-def compute_evaluation(
-    name: str,
-    predictor: Predictor | None,
-    key: dict,
-    dataset: DatasetSpec,
-    out: Path,
-    cfg: BenchmarkConfig,
-    root: Path | None = None,
+def run_evaluation(
+    name: str, predictor: Predictor | None, key: dict, dataset: DatasetSpec, out: Path, cfg: BenchmarkConfig
 ) -> dict:
-    """Evaluate `key` into `out` and store the key beside its metrics; what an earlier, incomplete or
-    different evaluation left there is removed first, only if it lies inside `root` (default: the
-    suite's eval/)."""
-    root = eval_root(cfg) if root is None else root
-    check_owned(out, root)
-    if out.exists():
-        logger.info("%s: re-running the evaluation in %s", name, out)
-        remove_owned(out, root)
+    """Evaluate `key` into `out` (which holds nothing yet) and store the key beside its metrics."""
     eval_cfg = EvalConfig(
         policy=PolicyRef(path=key["checkpoint"]),
         baseline=None if key["fitted_on"] else key["baseline"],
