@@ -216,7 +216,7 @@ class AutoTracesConfig(PreTrainedConfig):
     optimizer_grad_clip_norm: float = 1.0
     # Use 8-bit AdamW when bitsandbytes and CUDA are available.
     optimizer_use_8bit: bool = True
-    # Share of steps spent warming up before the cosine decay (paper: 1 %).
+    # Share of steps spent warming up before the cosine decay (the paper warms up for 1 per cent).
     scheduler_warmup_ratio: float = 0.01
 
     normalization_mapping: dict[str, NormalizationMode] = field(

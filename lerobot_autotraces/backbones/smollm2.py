@@ -12,10 +12,6 @@ import copy
 import importlib.metadata
 import json
 import logging
-import os
-import shutil
-import tempfile
-import time
 from dataclasses import asdict
 from pathlib import Path
 
@@ -33,6 +29,7 @@ from transformers import (
     ProcessorMixin,
 )
 
+from ..utils.cache_folders import cache_root, publish_folder
 from .llava import build_model, build_processor
 from .world_vision import VisionPretrainingConfig, pretrain_vision
 
@@ -64,12 +61,6 @@ def gguf_file() -> Path:
         if file.name.endswith(".gguf"):
             return Path(dist.locate_file(file))
     raise FileNotFoundError(f"{DISTRIBUTION} is installed but holds no .gguf file: reinstall it")
-
-
-def cache_root() -> Path:
-    """`$AUTOTRACES_CACHE`, else `$HF_HOME/autotraces`, else `~/.cache/huggingface/autotraces`."""
-    hf_home = Path(os.environ.get("HF_HOME", "~/.cache/huggingface"))
-    return Path(os.environ.get("AUTOTRACES_CACHE") or hf_home / "autotraces").expanduser()
 
 
 def cache_dir(gguf: Path) -> Path:
@@ -111,25 +102,6 @@ def _convert(gguf: Path) -> tuple[LlavaNextVideoForConditionalGeneration, LlavaN
     return model, processor
 
 
-def _publish(target: Path, write) -> Path:
-    """`write(tmp)` into a temporary sibling, then rename: a killed run leaves no half cache behind."""
-    target.parent.mkdir(parents=True, exist_ok=True)
-    for stale in target.parent.glob(f".{target.name}.*"):  # left by killed runs; a live one takes minutes
-        if time.time() - stale.stat().st_mtime > 3600:
-            shutil.rmtree(stale, ignore_errors=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=target.parent))
-    try:
-        write(tmp)
-        try:
-            tmp.rename(target)
-        except OSError:
-            if not target.is_dir():
-                raise  # otherwise a concurrent run finished first: keep its copy
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
-    return target
-
-
 def ensure_cache() -> Path:
     """Convert once (about 20 s)."""
     gguf = gguf_file()
@@ -143,7 +115,7 @@ def ensure_cache() -> Path:
         model.save_pretrained(tmp)
         processor.save_pretrained(tmp)
 
-    return _publish(target, write)
+    return publish_folder(target, write)
 
 
 VISION_WEIGHTS = "world_vision.safetensors"
@@ -177,7 +149,7 @@ def ensure_world_vision(
             save_file(_vision_state(backbone), str(tmp / VISION_WEIGHTS))
             (tmp / VISION_REPORT).write_text(json.dumps(report, indent=2) + "\n")
 
-        _publish(target, write)
+        publish_folder(target, write)
     weights = load_file(str(target / VISION_WEIGHTS))
     inner = backbone.model.model
     for name in ("vision_tower", "multi_modal_projector"):

@@ -17,6 +17,7 @@ import json
 import logging
 import math
 import time
+from collections.abc import Callable
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -173,7 +174,7 @@ class _Probe(nn.Module):
         return self.linear(features.flatten(1)).reshape(-1, COLUMNS, 2)
 
 
-def _loss(output: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def probe_loss(output: torch.Tensor, target: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     depth = (output[..., 0] - target[..., 0]).abs().mean()
     # A person is the first thing along ~6 % of the rays: weighted up, or never predicting one is optimal.
     weight = torch.tensor(PERSON_WEIGHT, device=output.device)
@@ -195,6 +196,43 @@ def _match_token_scale(backbone, features: torch.Tensor) -> float:
     return ratio
 
 
+def split_corpus(frames: int, cfg: VisionPretrainingConfig) -> tuple[torch.Tensor, torch.Tensor]:
+    """(train, validation) frame indices: a seeded `validation_fraction` held out."""
+    order = torch.randperm(frames, generator=torch.Generator().manual_seed(cfg.seed))
+    n_val = max(1, int(frames * cfg.validation_fraction))
+    return order[n_val:], order[:n_val]
+
+
+def fit_on_corpus(
+    batch_loss: Callable[[torch.Tensor], torch.Tensor],
+    parameters: list[nn.Parameter],
+    train: torch.Tensor,
+    cfg: VisionPretrainingConfig,
+    validate: Callable[[], dict[str, float]],
+    desc: str,
+) -> None:
+    """AdamW with cosine decay to 0 over `cfg.epochs` seeded shuffles of `train`, in batches of
+    `cfg.batch_size` (`batch_loss(indices)`); the validation numbers after each epoch go on the bar."""
+    optimizer = torch.optim.AdamW(parameters, lr=cfg.learning_rate, weight_decay=0.01)
+    steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size)
+    schedule = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: 0.5 * (1 + math.cos(math.pi * s / steps))
+    )
+    progress = tqdm(range(steps), desc=desc, unit="step")
+    generator = torch.Generator().manual_seed(cfg.seed + 1)
+    for epoch in range(cfg.epochs):
+        shuffled = train[torch.randperm(len(train), generator=generator)]
+        for start in range(0, len(shuffled), cfg.batch_size):
+            loss = batch_loss(shuffled[start : start + cfg.batch_size])
+            optimizer.zero_grad()
+            loss.backward()
+            optimizer.step()
+            schedule.step()
+            progress.update(1)
+        progress.set_postfix(epoch=epoch + 1, **{k: round(v, 3) for k, v in validate().items()})
+    progress.close()
+
+
 def pretrain_vision(backbone, cfg: VisionPretrainingConfig) -> dict:
     """Train `backbone`'s vision tower, projector and pooling in place; returns the validation report."""
     started = time.time()
@@ -208,21 +246,13 @@ def pretrain_vision(backbone, cfg: VisionPretrainingConfig) -> dict:
     )
     pixels = pixels["pixel_values_videos"]  # (N, 1, C, H, W)
     targets_t = torch.from_numpy(targets)
-    generator = torch.Generator().manual_seed(cfg.seed)
-    order = torch.randperm(len(frames), generator=generator)
-    n_val = max(1, int(len(frames) * cfg.validation_fraction))
-    val, train = order[:n_val], order[n_val:]
+    train, val = split_corpus(len(frames), cfg)
     params = backbone.vision_parameters
     for p in params:
         p.requires_grad_(True)
     with torch.random.fork_rng(devices=[]):
         torch.manual_seed(cfg.seed)
         probe = _Probe(backbone.tokens_per_frame, backbone.hidden_size)
-    optimizer = torch.optim.AdamW([*params, *probe.parameters()], lr=cfg.learning_rate, weight_decay=0.01)
-    steps = cfg.epochs * math.ceil(len(train) / cfg.batch_size)
-    schedule = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda s: 0.5 * (1 + math.cos(math.pi * s / steps))
-    )
     for module in backbone.vision_modules:
         module.train()
 
@@ -232,7 +262,7 @@ def pretrain_vision(backbone, cfg: VisionPretrainingConfig) -> dict:
     def validate() -> dict[str, float]:
         with torch.no_grad():
             outputs = torch.cat([probe(features(val[i : i + 256])) for i in range(0, len(val), 256)])
-        _, depth, person = _loss(outputs, targets_t[val])
+        _, depth, person = probe_loss(outputs, targets_t[val])
         found = outputs[..., 1] > 0
         truth = targets_t[val][..., 1] > 0.5
         recall = (found & truth).sum() / truth.sum().clamp(min=1)
@@ -245,20 +275,14 @@ def pretrain_vision(backbone, cfg: VisionPretrainingConfig) -> dict:
         }
 
     baseline = (targets_t[val][..., 0] - targets_t[train][..., 0].median()).abs().mean()
-    progress = tqdm(range(steps), desc="Pretraining the vision tower", unit="step")
-    generator = torch.Generator().manual_seed(cfg.seed + 1)
-    for epoch in range(cfg.epochs):
-        shuffled = train[torch.randperm(len(train), generator=generator)]
-        for start in range(0, len(shuffled), cfg.batch_size):
-            batch = shuffled[start : start + cfg.batch_size]
-            loss, _, _ = _loss(probe(features(batch)), targets_t[batch])
-            optimizer.zero_grad()
-            loss.backward()
-            optimizer.step()
-            schedule.step()
-            progress.update(1)
-        progress.set_postfix(epoch=epoch + 1, **{k: round(v, 3) for k, v in validate().items()})
-    progress.close()
+    fit_on_corpus(
+        lambda batch: probe_loss(probe(features(batch)), targets_t[batch])[0],
+        [*params, *probe.parameters()],
+        train,
+        cfg,
+        validate,
+        "Pretraining the vision tower",
+    )
     for module in backbone.vision_modules:
         module.eval()
     for p in params:

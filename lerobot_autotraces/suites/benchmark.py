@@ -41,6 +41,7 @@ from .closed_loop_suite import run_closed_loop
 from .configuration_suite import BenchmarkConfig, DatasetSpec, MethodSpec
 from .evaluation_cache import evaluation_key, reusable_evaluation, run_evaluation
 from .fitted_ceilings import CEILINGS, ceiling_data, fitted_ceiling
+from .initial_policies import train_from_initial_policy
 from .learning_curves import closed_loop_curve, learning_curve
 from .suite_checks import check_suite
 from .suite_layout import closed_loop_root, eval_root, is_trained, runs_root
@@ -100,13 +101,14 @@ def _train_all(cfg: BenchmarkConfig) -> dict[str, Path | None]:
             continue
         if cfg.train_dataset is None:
             raise ValueError(f"Method {method.name} needs training but the suite names no train_dataset.")
+        train_args = resolve_checkpoint_refs(method.train_args, checkpoints)
+        data, run_dir = cfg.train_dataset, runs_root(cfg) / method.name
+        if method.world_pretrained_backbone:
+            train_args = train_from_initial_policy(
+                method.name, train_args, data, cfg.world_resnet_pretraining, run_dir, runs_root(cfg)
+            )
         checkpoints[method.name] = train_method(
-            method.name,
-            resolve_checkpoint_refs(method.train_args, checkpoints),
-            cfg.train_dataset.repo_id,
-            cfg.train_dataset.root,
-            runs_root(cfg) / method.name,
-            runs_root=runs_root(cfg),
+            method.name, train_args, data.repo_id, data.root, run_dir, runs_root=runs_root(cfg)
         )
     return checkpoints
 

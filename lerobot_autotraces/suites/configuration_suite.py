@@ -4,6 +4,7 @@
 from dataclasses import dataclass, field
 from typing import Any
 
+from ..backbones.world_vision import VisionPretrainingConfig
 from ..configuration_autotraces import SETTING_RANGES
 from ..utils.setting_ranges import Range
 from ..world.configuration_synthetic import SyntheticDataSpec
@@ -45,6 +46,9 @@ class MethodSpec:
     # Arguments for stock lerobot-train (e.g. --policy.type=act ...); dataset and output are added.
     # `{checkpoint:NAME}` stands for the last checkpoint of the suite's earlier method NAME.
     train_args: list[str] = field(default_factory=list)
+    # Start the policy's ResNet-18 (ACT, Diffusion) from the one pretrained on the world's renderings
+    # (`autotraces-init-policy`) instead of random weights; train_args then name --policy.type as usual.
+    world_pretrained_backbone: bool = False
     # False: a training stage other methods start from (e.g. stage 1), not evaluated itself.
     evaluate: bool = True
     # Evaluate every checkpoint the run saves on the validation set (--save_freq sets the points).
@@ -97,6 +101,8 @@ class BenchmarkConfig:
     trust_remote_code: bool = False
     # Also drive seeded episodes of the social-navigation environment with the methods and references.
     closed_loop: ClosedLoopSpec | None = None
+    # The world corpus and training of the ResNet-18 that `world_pretrained_backbone` methods start from.
+    world_resnet_pretraining: VisionPretrainingConfig = field(default_factory=VisionPretrainingConfig)
 
     def closed_loop_families(self) -> Families | None:
         """The families the closed-loop section runs (None without one)."""

@@ -47,6 +47,13 @@ def check_suite(cfg: BenchmarkConfig) -> None:
                 f"method {method.name}: unknown baseline {method.baseline!r}; choose one of "
                 f"{sorted([*BASELINES, *CEILINGS])}"
             )
+        if method.world_pretrained_backbone and not (
+            is_trained(method) and {"--policy.type=act", "--policy.type=diffusion"} & set(method.train_args)
+        ):
+            raise ValueError(
+                f"method {method.name}: world_pretrained_backbone starts a ResNet-18 camera encoder, so the "
+                "method must be trained here with --policy.type=act or --policy.type=diffusion"
+            )
         missing = cfg.train_dataset is None or cfg.validation_dataset is None
         if method.baseline in CEILINGS and cfg.synthetic is None and missing:
             raise ValueError(

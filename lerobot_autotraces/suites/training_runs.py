@@ -138,8 +138,9 @@ def _check_same_arguments(name: str, args: list[str], run_dir: Path) -> None:
 
 
 def run_files(run_dir: Path) -> list[Path]:
-    """A run's folder, log and recorded arguments: what a rerun of the suite may remove."""
-    return [run_dir, run_dir.parent / f"{run_dir.name}.log", run_dir.parent / f"{run_dir.name}.args.json"]
+    """A run's folder, log, recorded arguments and initial policy: what a rerun of the suite may remove."""
+    parent, name = run_dir.parent, run_dir.name
+    return [run_dir, parent / f"{name}.log", parent / f"{name}.args.json", parent / f"{name}.init"]
 
 
 def train_method(

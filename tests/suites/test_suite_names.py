@@ -253,3 +253,17 @@ def test_an_output_dir_that_is_a_file_is_refused(capsys, tmp_path):
     (tmp_path / "file").write_text("not a folder")
     line = _refuse(capsys, tmp_path, _suite(tmp_path, output_dir=str(tmp_path / "file")))
     assert "is a file, not a folder" in line
+
+
+@pytest.mark.parametrize(
+    "method",
+    [
+        {"name": "cv", "baseline": "constant_velocity", "world_pretrained_backbone": True},
+        {"name": "point", "train_args": ["--policy.type=autotraces"], "world_pretrained_backbone": True},
+    ],
+    ids=["baseline", "no-resnet"],
+)
+def test_world_pretrained_perception_only_for_a_trained_act_or_diffusion(method, capsys, tmp_path):
+    line = _refuse(capsys, tmp_path, _suite(tmp_path, methods=[method]))
+    assert "world_pretrained_backbone" in line and "--policy.type=act" in line, line
+    assert not (tmp_path / "out" / "runs").exists()
