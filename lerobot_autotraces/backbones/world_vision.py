@@ -66,6 +66,11 @@ class VisionPretrainingConfig:
     seed: int = 0
 
 
+def settings_key(cfg: VisionPretrainingConfig) -> str:
+    """The settings as one folder-name part (`30-40-8-64-0p001-0p1-0`): what a cache folder is keyed by."""
+    return "-".join(str(v) for v in asdict(cfg).values()).replace(".", "p")
+
+
 def visible_column_angles(raw_format: str, robot: str, crop_width: float) -> np.ndarray:
     """Ray angles (left positive) of `COLUMNS` column centres of the contract frame's central `crop_width`
     pixels (what the backbone's processor keeps of the 160-wide frame)."""

@@ -31,7 +31,8 @@ PERCEPTION_RECORD = "world_perception.json"
 
 
 def _resnet_modules(policy) -> list[torch.nn.Module]:
-    """The ResNet-18 trunk(s) of an ACT or Diffusion policy, named as torchvision names them."""
+    """The ResNet-18 trunk(s) of an ACT or Diffusion policy (ACT's under torchvision's names, Diffusion's
+    under `nn.Sequential` indices: `torchvision_name` maps both)."""
     config = policy.config
     if config.type == "act":
         return [policy.model.backbone]  # IntermediateLayerGetter keeps torchvision's names
@@ -67,13 +68,14 @@ def _check(cfg: InitialPolicyConfig) -> None:
 def write_initial_policy(cfg: InitialPolicyConfig) -> Path:
     """Build the policy for `cfg.dataset`, load the world-pretrained ResNet-18, save it with processors."""
     _check(cfg)
+    # The dataset is checked before the pretraining, which can take many minutes.
+    meta = LeRobotDatasetMetadata(cfg.dataset.repo_id, root=cfg.dataset.root)
+    if not meta.camera_keys:
+        raise ValueError(f"{cfg.dataset.root} has no camera: a ResNet-18 encoder has nothing to see")
     resnet = ensure_world_resnet(cfg.pretraining)
     weights = load_world_resnet(resnet)
     # The pretrained start replaces any torchvision weights name (which would be downloaded).
     cfg.policy.pretrained_backbone_weights = None
-    meta = LeRobotDatasetMetadata(cfg.dataset.repo_id, root=cfg.dataset.root)
-    if not meta.camera_keys:
-        raise ValueError(f"{cfg.dataset.root} has no camera: a ResNet-18 encoder has nothing to see")
     policy = make_policy(cfg.policy, ds_meta=meta)
     for trunk in _resnet_modules(policy):
         missing = [k for k in trunk.state_dict() if torchvision_name(k) not in weights]

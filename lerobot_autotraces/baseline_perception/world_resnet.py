@@ -28,6 +28,7 @@ from ..backbones.world_vision import (
     fit_on_corpus,
     probe_loss,
     render_corpus,
+    settings_key,
     split_corpus,
 )
 from ..dataset_contract import IMAGE_SHAPE
@@ -42,8 +43,7 @@ REPORT = "resnet18.json"
 
 def world_resnet_dir(config: VisionPretrainingConfig) -> Path:
     """Keyed by the settings (the corpus is rendered from them) and WORLD_RESNET_VERSION."""
-    settings = "-".join(str(v) for v in asdict(config).values()).replace(".", "p")
-    return cache_root() / f"world-resnet18-v{WORLD_RESNET_VERSION}-{settings}"
+    return cache_root() / f"world-resnet18-v{WORLD_RESNET_VERSION}-{settings_key(config)}"
 
 
 def resnet18_trunk() -> nn.Sequential:
