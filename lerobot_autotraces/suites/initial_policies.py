@@ -12,15 +12,12 @@ from ..baseline_perception.configuration_initial_policy import InitialPolicyConf
 from ..baseline_perception.initial_policy import write_initial_policy
 from .configuration_suite import DatasetSpec
 from .owned_paths import check_owned, remove_owned
+from .training_runs import initial_policy_dir
 
 logger = logging.getLogger(__name__)
 
 # Inside the initial policy's folder: the arguments and pretraining settings it was written with.
 ARGUMENTS_RECORD = "suite_arguments.json"
-
-
-def initial_policy_dir(run_dir: Path) -> Path:
-    return run_dir.parent / f"{run_dir.name}.init"
 
 
 def policy_arguments(train_args: list[str]) -> list[str]:

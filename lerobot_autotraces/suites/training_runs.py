@@ -137,10 +137,15 @@ def _check_same_arguments(name: str, args: list[str], run_dir: Path) -> None:
         )
 
 
+def initial_policy_dir(run_dir: Path) -> Path:
+    """Where a method that starts from world-pretrained perception keeps its initial policy."""
+    return run_dir.parent / f"{run_dir.name}.init"
+
+
 def run_files(run_dir: Path) -> list[Path]:
     """A run's folder, log, recorded arguments and initial policy: what a rerun of the suite may remove."""
     parent, name = run_dir.parent, run_dir.name
-    return [run_dir, parent / f"{name}.log", parent / f"{name}.args.json", parent / f"{name}.init"]
+    return [run_dir, parent / f"{name}.log", parent / f"{name}.args.json", initial_policy_dir(run_dir)]
 
 
 def train_method(
