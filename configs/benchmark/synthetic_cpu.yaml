@@ -6,8 +6,8 @@
 # -> closed loop on every trained family and the held-out `office`, with a closed-loop learning curve of
 # `point` and ACT on validation seeds. Sized for 2 hours on 2 cores before the closed loop covered the trained
 # families and drew learning curves (BENCHMARKS.md); those add roughly 25-35 min, and ACT's 1,000 steps about
-# 12 min more than the 400 it was measured with, Diffusion's 400 steps about 20 min more than its 200 (not
-# yet measured together).
+# 12 min more than the 400 it was measured with, Diffusion's 400 steps about 20 min more than its 200 and
+# its DDPM-100 sampling about 4x DDIM-25's time (not yet measured together).
 # Every AutoTraces run sees through the random vision tower (`smollm2-scratch`) these numbers were measured
 # with; the world-pretrained frozen one (`smollm2`, the library default) is compared with it on validation
 # in configs/benchmark/perception_validation.yaml first.
@@ -78,10 +78,9 @@ methods:
                  "--policy.crop_shape=[112,144]", --policy.pretrained_backbone_weights=null,
                  --policy.use_group_norm=true, --policy.scheduler_warmup_steps=50, --steps=400, --save_freq=400,
                  --batch_size=8, --num_workers=0, --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
-    # Trained with DDPM's 100 steps, sampled with DDIM in 25 (same betas and epsilon prediction) at
-    # evaluation only, open and closed loop: chosen on val for the 200 x 8 checkpoint, where DDIM-10 differed
-    # from DDPM-100 and DDIM-25 did not (BENCHMARKS.md), at under a third of DDPM-100's time.
-    eval_policy_overrides: {noise_scheduler_type: DDIM, num_inference_steps: 25}
+    # Sampled as trained, with DDPM's 100 steps: on val the 400 x 8 checkpoint is better so than with DDIM
+    # in 25 steps (-1.04 [-1.31, -0.76] m at T = 10) or in 50, at about 4x DDIM-25's time (BENCHMARKS.md);
+    # the published 200 x 8 run was sampled with DDIM-25, chosen on val for that checkpoint.
   - name: constant_velocity
     baseline: constant_velocity
   - name: goal_line
