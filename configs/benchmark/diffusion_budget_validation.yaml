@@ -3,11 +3,12 @@
 # synthetic_cpu trains Diffusion 200 steps x batch 8 with LeRobot's optimizer preset: Adam at 1e-4 under a
 # cosine schedule with 500 warmup steps. The schedule is built for `--steps`, so 200 steps never leave the
 # warmup: the rate climbs from 0 to 4e-5 and the run ends there. Against that recipe, the same policy
-# trains 400 steps x batch 8 (3,200 samples, ~47 min on 2 cores at 7 s a step) with 50 warmup steps, so the
+# trains 400 steps x batch 8 (3,200 samples, 40 min on 2 cores at ~6 s a step) with 50 warmup steps, so the
 # peak rate is reached and the cosine decays to zero at step 400, a checkpoint every 100 steps for the validation
 # learning curve (open loop, L2 at T = 10, 48 samples). Both drive validation seeds (5000 on, no
 # recording's scene seed) of the trained families beside straight-to-goal. Both sample with DDIM in 25
-# steps at evaluation, as synthetic_cpu does (DDPM's 100 at training).
+# steps at evaluation, as the published synthetic_cpu run did (DDPM's 100 at training); sampled with DDPM-100
+# afterwards (BENCHMARKS.md), the 400-step checkpoint is better still, so synthetic_cpu now samples so.
 #   HF_HUB_OFFLINE=1 autotraces-benchmark --config_path=configs/benchmark/diffusion_budget_validation.yaml
 name: diffusion_budget_validation
 output_dir: outputs/diffusion_budget_validation
