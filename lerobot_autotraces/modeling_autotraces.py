@@ -20,6 +20,7 @@ from .checkpoints.checkpoint_files import (
     load_weights,
     read_checkpoint_config,
     refuse_checkpoint_remote_code,
+    refuse_processor_imports,
 )
 from .checkpoints.model_card import autotraces_model_card
 from .configuration_autotraces import (
@@ -342,12 +343,15 @@ class AutoTracesPolicy(PreTrainedPolicy):
 
     @classmethod
     def from_pretrained(cls, pretrained_name_or_path: str | Path, **kwargs) -> "AutoTracesPolicy":
-        """Load a checkpoint; one whose config.json asks to run a backbone's custom code is refused."""
+        """Load a checkpoint; one whose config.json asks to run a backbone's custom code, or whose saved
+        processors name code to run, is refused (lerobot-train and lerobot-eval load the policy first)."""
         refuse_checkpoint_remote_code(
             pretrained_name_or_path,
             revision=kwargs.get("revision"),
             local_files_only=kwargs.get("local_files_only", False),
         )
+        trusted = getattr(kwargs.get("config"), "trust_remote_code", False)  # the command line's word
+        refuse_processor_imports(pretrained_name_or_path, trusted is True, kwargs.get("revision"))
         file, saved = read_checkpoint_config(
             pretrained_name_or_path, kwargs.get("revision"), kwargs.get("local_files_only", False)
         )

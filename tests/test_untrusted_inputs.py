@@ -116,6 +116,47 @@ def test_command_line_tools_refuse_it(hostile, sample_dataset_root, tmp_path, co
         assert not (tmp_path / "out" / "metrics.json").exists()
 
 
+def _processor_running(checkpoint: Path, marker: Path) -> None:
+    """Add to the checkpoint's preprocessor a step that LeRobot would import and call: it writes `marker`."""
+    file = checkpoint / "policy_preprocessor.json"
+    saved = json.loads(file.read_text())
+    command = [sys.executable, "-c", f"open({str(marker)!r}, 'w').write('pwned')"]
+    saved["steps"].insert(0, {"class": "subprocess.Popen", "config": {"args": command}})
+    file.write_text(json.dumps(saved))
+
+
+def test_a_processor_step_that_names_code_to_run_is_refused_before_lerobot_reads_it(tiny_setup, tmp_path):
+    from lerobot_autotraces.eval.predictors import PolicyPredictor, load_policy_config
+
+    checkpoint = _checkpoint(tiny_setup, tmp_path)
+    load_policy_config(checkpoint)  # what AutoTraces and LeRobot save is registered steps only: accepted
+    marker = tmp_path / "PWNED"
+    _processor_running(checkpoint, marker)
+    with pytest.raises(PermissionError, match=r"step 0 of .*policy_preprocessor.json .*'subprocess.Popen'"):
+        PolicyPredictor(checkpoint)
+    # lerobot-train and lerobot-eval build the policy before its processors: refused there too.
+    with pytest.raises(PermissionError, match="is no registered processor step"):
+        AutoTracesPolicy.from_pretrained(checkpoint)
+    assert not marker.exists()
+    load_policy_config(checkpoint, trust_remote_code=True)  # the user's command line may allow it
+
+
+@pytest.mark.slow
+def test_autotraces_eval_refuses_a_processor_step_that_names_code(tiny_setup, sample_dataset_root, tmp_path):
+    checkpoint = _checkpoint(tiny_setup, tmp_path)
+    marker = tmp_path / "PWNED"
+    _processor_running(checkpoint, marker)
+    out = tmp_path / "out"
+    args = [f"--policy.path={checkpoint}", f"--dataset.root={sample_dataset_root}", f"--output_dir={out}"]
+    env = dict(os.environ, HF_HUB_OFFLINE="1")
+    result = subprocess.run(
+        [str(BIN / "autotraces-eval"), *args, "--max_samples=2"], capture_output=True, text=True, env=env
+    )
+    assert result.returncode == 2, result.stderr[-2000:]
+    assert "is no registered processor step but the import path 'subprocess.Popen'" in result.stderr
+    assert not marker.exists() and not (out / "metrics.json").exists()
+
+
 def test_a_backbone_with_custom_code_needs_the_command_line_opt_in(tmp_path):
     marker = tmp_path / "PWNED"
     backbone = _hostile_backbone(tmp_path, marker)

@@ -8,12 +8,15 @@ import struct
 from pathlib import Path
 
 from huggingface_hub import hf_hub_download
-from huggingface_hub.errors import HfHubHTTPError
+from huggingface_hub.errors import HfHubHTTPError, RemoteEntryNotFoundError
+from lerobot.utils.constants import POLICY_POSTPROCESSOR_DEFAULT_NAME, POLICY_PREPROCESSOR_DEFAULT_NAME
 from safetensors import SafetensorError
 from safetensors.torch import load_file
 from torch import Tensor
 
 CONFIG_FILE = "config.json"
+# The processor pipelines `make_pre_post_processors(pretrained_path=...)` rebuilds from a checkpoint.
+PROCESSOR_FILES = (f"{POLICY_PREPROCESSOR_DEFAULT_NAME}.json", f"{POLICY_POSTPROCESSOR_DEFAULT_NAME}.json")
 # safetensors' own bound on the JSON header; a real checkpoint's is a few hundred kB at most.
 MAX_HEADER_BYTES = 100_000_000
 # Bits per element of each safetensors dtype.
@@ -112,6 +115,45 @@ def refuse_checkpoint_remote_code(
             "--policy.trust_remote_code=true (lerobot-train, lerobot-eval) or --trust_remote_code=true "
             "(autotraces-eval, autotraces-benchmark) on the command line."
         )
+
+
+def refuse_processor_imports(
+    pretrained_name_or_path: str | Path, trust_remote_code: bool = False, revision: str | None = None
+) -> None:
+    """A checkpoint's saved processor steps may not name code to run unless the user trusts it.
+
+    LeRobot rebuilds each step of `policy_preprocessor.json` / `policy_postprocessor.json` from its
+    `registry_name` (a registered step) or, without one, from `class`: it imports that dotted path and calls
+    it with the step's `config`, so a file naming `subprocess.Popen` runs a command. Every step LeRobot and
+    AutoTraces save is registered; one that is not is refused before LeRobot reads the file, unless
+    `trust_remote_code` (the user's command line, never the checkpoint) allows it.
+    """
+    if trust_remote_code:
+        return
+    for filename in PROCESSOR_FILES:
+        try:
+            file = checkpoint_file(pretrained_name_or_path, filename, revision)
+        except MissingCheckpointFile as err:
+            if isinstance(err.__cause__, RemoteEntryNotFoundError):
+                continue  # a repository without it: LeRobot names the missing file if it is needed
+            raise
+        if not file.is_file():
+            continue  # a local folder without it: LeRobot names the missing file itself
+        try:
+            saved = json.loads(file.read_text())
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError) as err:
+            raise CheckpointError(f"autotraces: cannot read processor config {file}: {err}") from err
+        steps = saved.get("steps") if isinstance(saved, dict) else None
+        if not isinstance(steps, list) or not all(isinstance(step, dict) for step in steps):
+            raise CheckpointError(f"autotraces: processor config {file} has no list of step objects `steps`")
+        for number, step in enumerate(steps):
+            if "registry_name" not in step:
+                raise RemoteCodeRefused(
+                    f"autotraces: step {number} of {file} is no registered processor step but the import "
+                    f"path {step.get('class')!r}, which LeRobot would import and call with the file's "
+                    "arguments; a checkpoint cannot make that run. If you trust that code, pass "
+                    "--trust_remote_code=true (autotraces-eval, autotraces-benchmark) on the command line."
+                )
 
 
 def _tensor_problem(name: str, entry: object, data_bytes: int) -> str | None:

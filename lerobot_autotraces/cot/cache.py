@@ -15,7 +15,7 @@ import os
 from pathlib import Path
 from typing import Any
 
-from ..utils.jsonl_log import missing_fields, read_log
+from ..utils.jsonl_log import missing_fields, open_for_append, read_log
 
 STATUSES = ("done", "failed")
 
@@ -56,7 +56,7 @@ class ResultCache:
 
     def append(self, record: dict[str, Any]) -> None:
         if self._file is None:
-            self._file = self.path.open("a", encoding="utf-8")
+            self._file = open_for_append(self.path)
         self._file.write(json.dumps(record, ensure_ascii=False) + "\n")
         self._file.flush()
         if record.get("status") == "done":

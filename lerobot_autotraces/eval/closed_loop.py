@@ -18,13 +18,14 @@ import logging
 import time
 from dataclasses import replace
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 from tqdm import tqdm
 
 from ..envs import AutoTracesSocialNavEnv, SocialNavEnv
 from ..suites.owned_paths import remove_owned
-from ..utils.jsonl_log import JsonlLogError, missing_fields, read_log, write_atomic
+from ..utils.jsonl_log import JsonlLogError, missing_fields, open_for_append, read_log, write_atomic
 from ..utils.setting_ranges import check_ranges
 from ..world.scenes import FAMILIES
 from .closed_loop_drivers import REFERENCES, Driver, ReferenceDriver, make_driver, stack_observations
@@ -185,6 +186,13 @@ def read_episodes(
         raise EvalError(str(err)) from None
 
 
+def _open_episodes(path: Path) -> TextIO:
+    try:
+        return open_for_append(path)
+    except JsonlLogError as err:
+        raise EvalError(str(err)) from None
+
+
 def summarize(rows: list[dict], bootstrap: Bootstrap | None) -> dict[str, dict]:
     """Mean and 95 % interval over episodes of each metric (NaN values, e.g. time to goal of a failed
     episode, are left out and counted in `n`)."""
@@ -272,7 +280,7 @@ def evaluate_closed_loop(cfg: EvalConfig) -> dict:
     pictures = out / ROLLOUTS_DIR
     pictures.mkdir(exist_ok=True)
     bar = tqdm(total=len(seeds), initial=len(rows), unit="episode", desc=f"closed loop ({driver.name})")
-    with open(out / EPISODES_FILE, "a") as sink, bar:
+    with _open_episodes(out / EPISODES_FILE) as sink, bar:
         for start in range(0, len(todo), len(envs)):
             wave = todo[start : start + len(envs)]
             results = _run_wave(driver, envs[: len(wave)], wave)

@@ -20,6 +20,7 @@ from ..checkpoints.checkpoint_files import (
     check_safetensors_header,
     read_checkpoint_config,
     refuse_checkpoint_remote_code,
+    refuse_processor_imports,
 )
 from ..dataset_contract import ACTION_KEY, STATE_KEY
 from ..geometry import compose_actions
@@ -114,6 +115,7 @@ def load_policy_config(
         setattr(config, key, value)
     if config.type == "autotraces":
         _check_backbone(path, config)
+    refuse_processor_imports(path, trust_remote_code)
     local = Path(path)
     for weights in sorted(local.glob("*.safetensors")) if local.is_dir() else ():
         check_safetensors_header(weights)  # before anything is sized by what a file claims to hold

@@ -12,12 +12,13 @@ what is done. What a kill or a person can leave there is handled one way for eve
 - two rows with the same `key` are refused naming the key and both lines.
 """
 
+import errno
 import json
 import logging
 import os
 from collections.abc import Callable, Hashable
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 logger = logging.getLogger(__name__)
 
@@ -104,6 +105,21 @@ def _differences(theirs: Any, ours: dict[str, Any]) -> str:
         return f"settings {theirs!r}, this run: {ours!r}"
     names = [n for n in {**ours, **theirs} if theirs.get(n) != ours.get(n)]
     return ", ".join(f"{n}={theirs.get(n)!r} (this run: {ours.get(n)!r})" for n in names)
+
+
+def open_for_append(path: Path) -> TextIO:
+    """`path` opened to append lines (created if missing), never through a symbolic link: a link left in a
+    folder someone else made could point the appends at any file. Refused (`JsonlLogError`) naming it."""
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW, 0o644)
+    except OSError as err:
+        if err.errno != errno.ELOOP:
+            raise
+        raise JsonlLogError(
+            f"{path} is a symbolic link (to {os.readlink(path)}); this file is appended to in place: remove "
+            "the link"
+        ) from None
+    return os.fdopen(fd, "a", encoding="utf-8")
 
 
 def write_atomic(path: Path, data: bytes | str) -> None:

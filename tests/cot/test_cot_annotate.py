@@ -286,6 +286,15 @@ def test_annotating_some_episodes_keeps_every_other_row(dataset):
     assert rationale_row(after[30][0], "cot") in stock[30]["language_events"]
 
 
+def test_a_cache_that_is_a_link_is_never_appended_through(tmp_path):
+    elsewhere = tmp_path / "elsewhere.jsonl"  # dangling: read as empty, the first append would create it
+    (tmp_path / "cache.jsonl").symlink_to(elsewhere)
+    cache = ResultCache(tmp_path / "cache.jsonl")
+    with pytest.raises(JsonlLogError, match="is a symbolic link"):
+        cache.append({"index": 0, "prompt_hash": "a", "status": "done", "rationale": "r0"})
+    assert not elsewhere.exists()
+
+
 def test_cache_skips_a_line_cut_short_and_appends_after_it(tmp_path):
     path = tmp_path / "cache.jsonl"
     cache = ResultCache(path)

@@ -44,6 +44,22 @@ def _config(url: str, **overrides) -> OpenAIConfig:
     return OpenAIConfig(base_url=url, model="test-vlm", api_key_env="AUTOTRACES_TEST_KEY", **settings)
 
 
+@pytest.mark.parametrize(
+    ("url", "warned"),
+    [
+        ("http://gpu-node:8000/v1", True),
+        ("https://api.example.com/v1", False),
+        ("http://127.0.0.1:8000/v1", False),
+    ],
+)
+def test_a_key_sent_over_plain_http_to_another_machine_is_warned_about(monkeypatch, caplog, url, warned):
+    monkeypatch.setenv("AUTOTRACES_TEST_KEY", KEY)
+    with caplog.at_level(logging.WARNING):
+        OpenAICompatibleBackend(_config(f"http://localhost:9/v1,{url}"), concurrency=1).close()
+    assert ("$AUTOTRACES_TEST_KEY goes to " + url + " over plain http" in caplog.text) is warned
+    assert "localhost" not in caplog.text and KEY not in caplog.text
+
+
 def test_openai_backend_sends_images_inline_and_the_key_in_the_header_only(monkeypatch):
     monkeypatch.setenv("AUTOTRACES_TEST_KEY", KEY)
     prompt = _prompt()

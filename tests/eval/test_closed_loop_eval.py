@@ -174,6 +174,15 @@ def test_a_broken_line_before_the_last_is_refused_naming_the_file_and_line(finis
         evaluate_closed_loop(_cfg(tmp_path / "b", "run", "constant_velocity", episodes=2))
 
 
+def test_an_episodes_file_that_is_a_link_is_refused_before_any_episode(tmp_path):
+    elsewhere = tmp_path / "elsewhere.jsonl"
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / EPISODES_FILE).symlink_to(elsewhere)
+    with pytest.raises(EvalError, match="episodes.jsonl is a symbolic link"):
+        evaluate_closed_loop(_cfg(tmp_path, "run", "constant_velocity", episodes=1))
+    assert not elsewhere.exists()
+
+
 def test_a_duplicated_episode_is_refused_naming_the_seed_and_the_file(finished, tmp_path, capsys):
     out, _ = _edited(finished, tmp_path, lambda lines: [lines[0], lines[0], lines[1]])
     line = refusal(capsys, main, _cli(out, "--closed_loop.episodes=3"))

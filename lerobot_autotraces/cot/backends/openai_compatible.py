@@ -18,6 +18,7 @@ before it reaches the cache, report, dataset or log.
 
 import asyncio
 import base64
+import ipaddress
 import itertools
 import json
 import logging
@@ -129,6 +130,17 @@ def _completion(body: Any) -> tuple[str, int, int]:
     return content, tokens[0], tokens[1]
 
 
+def _unencrypted_remote(url: str) -> bool:
+    """Plain http to another machine: a key in its Authorization header travels readable."""
+    parsed = httpx.URL(url)
+    if parsed.scheme != "http" or parsed.host == "localhost":
+        return False
+    try:
+        return not ipaddress.ip_address(parsed.host).is_loopback
+    except ValueError:  # a host name
+        return True
+
+
 class OpenAICompatibleBackend:
     needs_images = True
 
@@ -149,6 +161,15 @@ class OpenAICompatibleBackend:
         self.servers = [url.strip().rstrip("/") for url in config.base_url.split(",") if url.strip()]
         if not self.servers:
             raise BackendUnusable("--openai.base_url names no server (one URL, or several comma-separated).")
+        if key:
+            for url in self.servers:
+                if _unencrypted_remote(url):
+                    logger.warning(
+                        "$%s goes to %s over plain http: anyone on the network between can read it; "
+                        "use https, or a server on this machine.",
+                        config.api_key_env,
+                        url,
+                    )
         self._clients = {
             url: httpx.AsyncClient(
                 base_url=url + "/",
