@@ -11,7 +11,8 @@ names an earlier method's last checkpoint), keep a method as a training stage on
 and draw validation learning curves (`learning_curve: true`; open loop, and closed loop on validation
 seeds with `closed_loop.learning_curve_episodes`).
 Finished trainings (a `last` checkpoint at the configured step) and complete evaluations are skipped on
-rerun; an interrupted training resumes from its last checkpoint, so a suite resumes where it stopped.
+rerun; an interrupted training resumes from its last checkpoint, so a suite resumes where it stopped, and
+OUT/wall_clock.md sums each phase's wall-clock over every rerun.
 Names become folder names, so the suite's, its methods' and its test sets' must be names (letters, digits,
 `-`, `_`, `.`, not starting with a dot), unique; they, the claims and the closed-loop section are checked
 before any data is built or any training starts, and a rerun removes only folders under output_dir that
@@ -46,6 +47,7 @@ from .learning_curves import closed_loop_curve, learning_curve
 from .suite_checks import check_suite
 from .suite_layout import closed_loop_root, eval_root, is_trained, runs_root
 from .training_runs import resolve_checkpoint_refs, train_method
+from .wall_clock import WallClock
 
 logger = logging.getLogger(__name__)
 
@@ -93,7 +95,7 @@ def evaluate_method(
     return results
 
 
-def _train_all(cfg: BenchmarkConfig) -> dict[str, Path | None]:
+def _train_all(cfg: BenchmarkConfig, clock: WallClock) -> dict[str, Path | None]:
     checkpoints: dict[str, Path | None] = {}
     for method in cfg.methods:
         if not is_trained(method):
@@ -103,13 +105,14 @@ def _train_all(cfg: BenchmarkConfig) -> dict[str, Path | None]:
             raise ValueError(f"Method {method.name} needs training but the suite names no train_dataset.")
         train_args = resolve_checkpoint_refs(method.train_args, checkpoints)
         data, run_dir = cfg.train_dataset, runs_root(cfg) / method.name
-        if method.world_pretrained_backbone:
-            train_args = train_from_initial_policy(
-                method.name, train_args, data, cfg.world_resnet_pretraining, run_dir, runs_root(cfg)
+        with clock.phase(f"train {method.name}"):
+            if method.world_pretrained_backbone:
+                train_args = train_from_initial_policy(
+                    method.name, train_args, data, cfg.world_resnet_pretraining, run_dir, runs_root(cfg)
+                )
+            checkpoints[method.name] = train_method(
+                method.name, train_args, data.repo_id, data.root, run_dir, runs_root=runs_root(cfg)
             )
-        checkpoints[method.name] = train_method(
-            method.name, train_args, data.repo_id, data.root, run_dir, runs_root=runs_root(cfg)
-        )
     return checkpoints
 
 
@@ -144,24 +147,27 @@ def _write_test_report(test: DatasetSpec, rows: list[dict], methods: list[Method
 def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
     """Train or load, evaluate, check claims, write OUT/<test>/ reports and OUT/benchmark.json.
 
-    Returns the metrics of every evaluated method per test set.
+    Returns the metrics of every evaluated method per test set. Each phase's wall-clock goes to
+    OUT/wall_clock.jsonl as it ends, summed over reruns into OUT/wall_clock.md and `wall_clock`.
     """
     check_suite(cfg)
+    clock = WallClock(Path(cfg.output_dir))
     if cfg.synthetic is not None:
-        use_synthetic_data(cfg)
+        with clock.phase("data"):
+            use_synthetic_data(cfg)
         check_suite(cfg)  # again with the test sets it added
     evaluated = [m for m in cfg.methods if m.evaluate]
     if not evaluated or not cfg.test_datasets:
         raise ValueError("A benchmark needs at least one evaluated method and one test dataset.")
-    checkpoints = _train_all(cfg)
-    curves = {
-        m.name: learning_curve(m, runs_root(cfg) / m.name, cfg) for m in cfg.methods if m.learning_curve
-    }
-    closed_curves = {
-        m.name: closed_loop_curve(m, runs_root(cfg) / m.name, cfg)
-        for m in cfg.methods
-        if m.name in cfg.closed_loop_curve_methods()
-    }
+    checkpoints = _train_all(cfg, clock)
+    curves, closed_curves = {}, {}
+    for m in cfg.methods:
+        if m.learning_curve:
+            with clock.phase(f"learning curve {m.name}"):
+                curves[m.name] = learning_curve(m, runs_root(cfg) / m.name, cfg)
+        if m.name in cfg.closed_loop_curve_methods():
+            with clock.phase(f"closed-loop learning curve {m.name}"):
+                closed_curves[m.name] = closed_loop_curve(m, runs_root(cfg) / m.name, cfg)
     if curves or closed_curves:
         plot_learning_curves(
             curves,
@@ -170,7 +176,10 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
             closed_loop=closed_curves,
             closed_loop_tasks=cfg.closed_loop_families().curve_tasks if closed_curves else None,
         )
-    per_method = [evaluate_method(m, checkpoints[m.name], cfg.test_datasets, cfg) for m in evaluated]
+    per_method = []
+    for m in evaluated:
+        with clock.phase(f"evaluate {m.name}"):
+            per_method.append(evaluate_method(m, checkpoints[m.name], cfg.test_datasets, cfg))
     results: dict[str, list[dict]] = {}
     claims: dict[str, list[dict]] = {}
     for t, test in enumerate(cfg.test_datasets):
@@ -183,8 +192,9 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         trained = {m.name: checkpoints[m.name] for m in evaluated}
         trained.update({m.name: fitted_ceiling(m, cfg) for m in evaluated if m.baseline in CEILINGS})
         families = cfg.closed_loop_families()
-        closed = run_closed_loop(cfg.closed_loop, trained, closed_loop_root(cfg), cfg, families)
+        closed = run_closed_loop(cfg.closed_loop, trained, closed_loop_root(cfg), cfg, families, clock)
         summary["closed_loop"] = closed
+    summary["wall_clock"] = clock.write_report(cfg.name)
     write_atomic(Path(cfg.output_dir) / "benchmark.json", json.dumps(summary, indent=2))
     return results
 

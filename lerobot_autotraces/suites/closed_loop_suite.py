@@ -3,6 +3,7 @@ of each scene family (those the suite trained on and the held-out one), each met
 references (and the suite's `compare_to`) episode by episode within a family, and the methods that draw
 learning curves also drive a few validation episodes at every saved checkpoint."""
 
+from contextlib import nullcontext
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 
@@ -21,6 +22,7 @@ from ..eval.closed_loop import (
 from ..eval.closed_loop_drivers import REFERENCES
 from ..eval.configuration_eval import SEED_LIMIT, ClosedLoopConfig, EvalConfig, PolicyRef
 from ..utils.setting_ranges import Range, check_fields
+from .wall_clock import WallClock
 
 # Paired differences reported against the compared method and the references.
 COMPARED_METRICS = ("success", "collision", "spl")
@@ -179,9 +181,11 @@ def run_closed_loop(
     out: Path,
     cfg,
     families: Families | None = None,
+    wall_clock: WallClock | None = None,
 ) -> dict:
     """Run each family's episodes with every method and reference (resumable) into OUT/<family>/<method>,
-    pair each method with `compare_to` and each reference, and write OUT/closed_loop.md."""
+    pair each method with `compare_to` and each reference, and write OUT/closed_loop.md. `wall_clock`
+    times each family's run of each driver."""
     families = families or closed_loop_families(spec)
     if spec.methods is None:
         names = [name for name, path in checkpoints.items() if path is not None]
@@ -215,7 +219,8 @@ def run_closed_loop(
                 name=name,
                 compare_to=None if name == reference else str(out / task / reference),
             )
-            results[name] = evaluate_closed_loop(eval_cfg)
+            with wall_clock.phase(f"closed loop {task} {name}") if wall_clock else nullcontext():
+                results[name] = evaluate_closed_loop(eval_cfg)
         for name in names:  # each method against every reference, over the same episodes
             results[name]["paired"] = {
                 other: pair(out / task / name, out / task / other, bootstrap) for other in spec.references

@@ -17,6 +17,8 @@ SUITE_ENTRIES = frozenset(
         "data",
         "benchmark.json",
         "learning_curve.png",
+        "wall_clock.jsonl",
+        "wall_clock.md",
     }
 )
 

@@ -106,7 +106,7 @@ def _run_lerobot_train(name: str, args: list[str], log: Path, steps: int | None,
     logger.debug("%s: %s", name, " ".join(command))
     log.parent.mkdir(parents=True, exist_ok=True)
     with (
-        open(log, "a") as out,
+        open(log, "a", buffering=1) as out,  # line by line: a `tail -f` of the log follows the run
         tqdm(total=steps, initial=start, desc=name, unit="step", dynamic_ncols=True) as bar,
         subprocess.Popen(
             command, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=dict(os.environ)

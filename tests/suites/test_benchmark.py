@@ -114,9 +114,19 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
     trained_at = weights.stat().st_mtime_ns
     metrics_file = tmp_path / "eval" / "sample" / "act" / "metrics.json"
     evaluated_at = metrics_file.stat().st_mtime_ns
+    # Each phase's wall-clock, so a suite states what each method cost.
+    phases = summary["wall_clock"]["phases"]
+    assert {"train warm-up", "train act", "evaluate act", "learning curve autotraces-point"} <= set(phases)
+    assert {"closed loop corridor act", "closed loop office straight_to_goal"} <= set(phases)
+    assert phases["train act"]["seconds"] > 0 and phases["train act"]["finished"]
+    assert "| train act |" in (tmp_path / "wall_clock.md").read_text()
     again = run_benchmark(cfg)
     assert weights.stat().st_mtime_ns == trained_at and metrics_file.stat().st_mtime_ns == evaluated_at
     assert again["sample"] == rows
+    # The rerun's checks are a second attempt of each phase, added to the first.
+    rerun = json.loads((tmp_path / "benchmark.json").read_text())["wall_clock"]["phases"]
+    assert rerun["train act"]["attempts"] == 2
+    assert rerun["train act"]["seconds"] >= phases["train act"]["seconds"]
 
 
 def _wait_for(path, process, timeout_s=300.0):
