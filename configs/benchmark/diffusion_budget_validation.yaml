@@ -9,6 +9,9 @@
 # recording's scene seed) of the trained families beside straight-to-goal. Both sample with DDIM in 25
 # steps at evaluation, as the published synthetic_cpu run did (DDPM's 100 at training); sampled with DDPM-100
 # afterwards (BENCHMARKS.md), the 400-step checkpoint is better still, so synthetic_cpu now samples so.
+# The 400-step recipe from the world-pretrained ResNet-18 (the one act_budget_validation's ACT started from)
+# is compared with the random start, both sampled with DDPM-100 (the chosen sampler); added after the first
+# run, whose trainings and evaluations a rerun reuses.
 #   HF_HUB_OFFLINE=1 autotraces-benchmark --config_path=configs/benchmark/diffusion_budget_validation.yaml
 name: diffusion_budget_validation
 output_dir: outputs/diffusion_budget_validation
@@ -37,6 +40,16 @@ methods:
                  --policy.use_group_norm=true, --policy.scheduler_warmup_steps=50, --steps=400, --save_freq=100,
                  --batch_size=8, --num_workers=0, --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
     eval_policy_overrides: {noise_scheduler_type: DDIM, num_inference_steps: 25}
+  - name: diffusion-warmup50-400-ddpm100  # the same checkpoint sampled as trained (DDPM, 100 steps)
+    checkpoint: outputs/diffusion_budget_validation/runs/diffusion-warmup50-400/checkpoints/last/pretrained_model
+  - name: diffusion-warmup50-400-world-resnet  # that recipe from the ResNet-18 pretrained on world renderings
+    # (autotraces-init-policy, as act_budget_validation's ACT); a pretrained ResNet keeps its BatchNorm, so
+    # LeRobot's --policy.use_group_norm is false here. Sampled with DDPM-100, as synthetic_cpu samples it.
+    world_pretrained_backbone: true
+    train_args: [--policy.type=diffusion, --policy.horizon=24, --policy.n_action_steps=20, --policy.n_obs_steps=2,
+                 "--policy.crop_shape=[112,144]", --policy.pretrained_backbone_weights=null,
+                 --policy.use_group_norm=false, --policy.scheduler_warmup_steps=50, --steps=400, --save_freq=400,
+                 --batch_size=8, --num_workers=0, --log_freq=50, --policy.device=cpu, --policy.push_to_hub=false]
   - name: constant_velocity
     baseline: constant_velocity
   - name: state_ceiling                # history and goal only, fitted on the train split (README)
@@ -47,3 +60,5 @@ claims:
   - {better: diffusion-warmup50-400, worse: diffusion-warmup500-200, metric: L2, source: the schedule and budget chosen on validation}
   - {better: diffusion-warmup500-200, worse: constant_velocity, metric: L2, source: baseline}
   - {better: diffusion-warmup50-400, worse: constant_velocity, metric: L2, source: baseline}
+  - {better: diffusion-warmup50-400-world-resnet, worse: diffusion-warmup50-400-ddpm100, metric: L2,
+     source: pretrained perception chosen on validation}
