@@ -2,12 +2,29 @@ import os
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
+# Under pytest-xdist (`-n 2`, the README's test command) each worker, and every CLI it starts, computes on
+# one thread: two workers of two threads each on two cores spin against each other (a training test took
+# 5x as long, the whole run longer than without xdist).
+if "PYTEST_XDIST_WORKER" in os.environ:
+    os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
 import torch  # noqa: E402
 
-from lerobot_autotraces.world.configuration_world import SampleDataConfig
+from lerobot_autotraces.world.configuration_world import SampleDataConfig  # noqa: E402
 from lerobot_autotraces.world.sample_data import write_sample_dataset  # noqa: E402
+
+THREADS = 1 if "PYTEST_XDIST_WORKER" in os.environ else 2
+# The longest test files, started first so that they run beside the others instead of after them.
+LONGEST_FIRST = ("tests/test_demo.py", "tests/suites/test_benchmark.py")
+
+
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    def rank(item: pytest.Item) -> int:
+        path = item.nodeid.split("::")[0]
+        return LONGEST_FIRST.index(path) if path in LONGEST_FIRST else len(LONGEST_FIRST)
+
+    items.sort(key=rank)  # stable: every file keeps its own order
 
 
 @pytest.fixture(scope="session")
@@ -20,5 +37,5 @@ def sample_dataset_root(tmp_path_factory) -> str:
 
 @pytest.fixture(autouse=True)
 def _few_threads():
-    torch.set_num_threads(2)
+    torch.set_num_threads(THREADS)
     torch.manual_seed(0)
