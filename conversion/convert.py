@@ -120,7 +120,7 @@ def main(cfg: ConvertConfig) -> None:
     report = convert(cfg)
     _log_report(cfg, report)
     if cfg.push_to_hub:
-        for repo_id in push_splits(cfg.output_dir, report, cfg.private):
+        for repo_id in push_splits(cfg.output_dir, report, cfg.raw_dir, cfg.private):
             logger.info("Pushed https://huggingface.co/datasets/%s", repo_id)
 
 

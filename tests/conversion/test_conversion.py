@@ -565,10 +565,11 @@ def test_push_to_hub_pushes_each_split_with_lerobots_push_and_the_autotraces_car
     import huggingface_hub
     import huggingface_hub.repocard
 
-    uploads, cards = {}, {}
+    uploads, cards, pushed_sources = {}, {}, {}
 
     def upload_folder(self, *, repo_id, folder_path, **kwargs):
         uploads[repo_id] = sorted(p.relative_to(folder_path).as_posix() for p in Path(folder_path).rglob("*"))
+        pushed_sources[repo_id] = (Path(folder_path) / EPISODE_SOURCES).read_text()
 
     def upload_file(*, path_or_fileobj, path_in_repo, repo_id, **kwargs):
         cards[repo_id] = Path(path_or_fileobj).read_text()
@@ -591,6 +592,16 @@ def test_push_to_hub_pushes_each_split_with_lerobots_push_and_the_autotraces_car
     assert "AutoTraces navigation contract" in cards["someone/walks_test"]
     test_card = cards["someone/walks_test"]
     assert "- navigation" in test_card and "The **test** split" in test_card
+    # The Hub gets each recording relative to the raw folder; the local split keeps the path it was read from.
+    for split in ("train", "test"):
+        pushed = [json.loads(line) for line in pushed_sources[f"someone/walks_{split}"].splitlines()]
+        local_file = tmp_path / "out" / split / EPISODE_SOURCES
+        local = [json.loads(line) for line in local_file.read_text().splitlines()]
+        assert str(tmp_path) not in pushed_sources[f"someone/walks_{split}"]
+        assert [e["path"] for e in pushed] == [e["recording"] for e in pushed]  # raw/walk0 -> "walk0"
+        assert [e["path"] for e in local] == [str(tmp_path / "raw" / e["recording"]) for e in local]
+        assert [{**e, "path": None} for e in pushed] == [{**e, "path": None} for e in local]
+    assert not list((tmp_path / "out").glob(".*"))  # the staged copies are gone
 
 
 def test_overwrite_never_replaces_a_split_folder_that_is_not_a_conversion(tmp_path):
