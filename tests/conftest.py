@@ -5,7 +5,8 @@ os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 # Under pytest-xdist (`-n 2`, the README's test command) each worker, and every CLI it starts, computes on
 # one thread: two workers of two threads each on two cores spin against each other (a training test took
 # 5x as long, the whole run longer than without xdist).
-if "PYTEST_XDIST_WORKER" in os.environ:
+THREADS = 1 if "PYTEST_XDIST_WORKER" in os.environ else 2
+if THREADS == 1:
     os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import pytest  # noqa: E402
@@ -14,7 +15,6 @@ import torch  # noqa: E402
 from lerobot_autotraces.world.configuration_world import SampleDataConfig  # noqa: E402
 from lerobot_autotraces.world.sample_data import write_sample_dataset  # noqa: E402
 
-THREADS = 1 if "PYTEST_XDIST_WORKER" in os.environ else 2
 # The longest test files, started first so that they run beside the others instead of after them.
 LONGEST_FIRST = ("tests/test_demo.py", "tests/suites/test_benchmark.py")
 
