@@ -23,7 +23,9 @@ from lerobot_autotraces.cli import command
 from lerobot_autotraces.dataset_contract import (
     EPISODE_SOURCES,
     NAVIGATION_METADATA,
+    EpisodeSourcesError,
     NavigationMetadataError,
+    read_episode_sources,
     read_navigation_metadata,
 )
 
@@ -54,13 +56,17 @@ def _provenance(root: Path) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         raise ConversionError(str(error)) from error
     if navigation is None:
         raise ConversionError(f"{root} has no {NAVIGATION_METADATA}: convert it with autotraces-convert")
-    path = root / EPISODE_SOURCES
-    if not path.is_file():
+    try:
+        sources = read_episode_sources(root)
+    except EpisodeSourcesError as error:
+        raise ConversionError(str(error)) from None
+    if sources is None:
         raise ConversionError(f"{root} has no {EPISODE_SOURCES}: convert it with autotraces-convert")
-    sources = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
     episodes = load_info(root).total_episodes
     if len(sources) != episodes:
-        raise ConversionError(f"{path} names {len(sources)} episodes, but {root} holds {episodes}")
+        raise ConversionError(
+            f"{root / EPISODE_SOURCES} names {len(sources)} episodes, but {root} holds {episodes}"
+        )
     return navigation, sources
 
 

@@ -15,7 +15,11 @@ from typing import Any
 
 from lerobot.datasets import LeRobotDataset
 
-from lerobot_autotraces.dataset_contract import EPISODE_SOURCES, read_navigation_metadata
+from lerobot_autotraces.dataset_contract import (
+    EPISODE_SOURCES,
+    read_episode_sources,
+    read_navigation_metadata,
+)
 
 from .dataset_card import card_fields
 
@@ -40,9 +44,9 @@ def _path_for_hub(path: str | None, raw_dir: Path) -> str | None:
 def stage_for_hub(root: Path, stage: Path, raw_dir: Path) -> Path:
     """A copy of split `root` at `stage` whose episode sources hold no local path (the files are links)."""
     shutil.copytree(root, stage, copy_function=_link_or_copy)
-    sources = stage / EPISODE_SOURCES
-    if sources.is_file():
-        episodes = [json.loads(line) for line in sources.read_text().splitlines() if line.strip()]
+    episodes = read_episode_sources(stage)
+    if episodes is not None:
+        sources = stage / EPISODE_SOURCES
         sources.unlink()  # a link to the local file: unlinked first, so the local one stays as it is
         lines = [json.dumps({**e, "path": _path_for_hub(e.get("path"), raw_dir)}) for e in episodes]
         sources.write_text("\n".join(lines) + "\n")

@@ -38,6 +38,10 @@ class NavigationMetadataError(ValueError):
     """meta/navigation.json is not what the contract writes; the message names the file and the field."""
 
 
+class EpisodeSourcesError(ValueError):
+    """meta/episode_sources.jsonl is not what the converters write; the message names the file and line."""
+
+
 def contract_features(
     history_length: int, use_videos: bool, image_shape: tuple[int, int, int] = IMAGE_SHAPE
 ) -> dict:
@@ -121,6 +125,29 @@ def read_navigation_metadata(root: str | Path) -> dict[str, Any] | None:
     if problem is not None:
         raise NavigationMetadataError(f"{path}: {problem}; {fix}.")
     return navigation
+
+
+def read_episode_sources(root: str | Path) -> list[dict[str, Any]] | None:
+    """Each episode's entry of `root`'s meta/episode_sources.jsonl in file order (None without the file).
+
+    Every entry must be a JSON object with a whole `episode_index`: readers key on it.
+    """
+    path = Path(root) / EPISODE_SOURCES
+    if not path.is_file():
+        return None
+    entries = []
+    for number, line in enumerate(path.read_text().splitlines(), start=1):
+        if not line.strip():
+            continue
+        try:
+            entry = json.loads(line)
+        except ValueError as error:
+            raise EpisodeSourcesError(f"{path}, line {number}: not JSON ({error})") from None
+        index = entry.get("episode_index") if isinstance(entry, dict) else None
+        if not isinstance(index, int) or isinstance(index, bool):
+            raise EpisodeSourcesError(f"{path}, line {number}: not an object with a whole `episode_index`")
+        entries.append(entry)
+    return entries
 
 
 def _is_number(value: Any) -> bool:

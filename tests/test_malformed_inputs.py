@@ -23,7 +23,7 @@ from conversion.convert import ConvertConfig
 from conversion.errors import ConversionError
 from conversion.merge import check_navigation_matches
 from lerobot_autotraces.cot import annotate
-from lerobot_autotraces.dataset_contract import NAVIGATION_METADATA
+from lerobot_autotraces.dataset_contract import EPISODE_SOURCES, NAVIGATION_METADATA
 from lerobot_autotraces.eval import evaluate
 from lerobot_autotraces.suites import benchmark
 from lerobot_autotraces.world import export
@@ -64,11 +64,13 @@ class Inputs:
     tmp: Path
     request: pytest.FixtureRequest
 
-    def dataset(self, navigation: object = None, raw: str | None = None) -> Path:
+    def dataset(self, navigation: object = None, raw: str | None = None, sources: str | None = None) -> Path:
         """A copy of the sample dataset, its meta/navigation.json replaced by `raw` text or edited with the
-        `navigation` dict's fields."""
+        `navigation` dict's fields, its meta/episode_sources.jsonl written as `sources`."""
         root = self.tmp / "dataset"
         shutil.copytree(self.request.getfixturevalue("sample_dataset_root"), root)
+        if sources is not None:
+            (root / EPISODE_SOURCES).write_text(sources)
         path = root / NAVIGATION_METADATA
         if raw is not None:
             path.write_text(raw)
@@ -179,6 +181,18 @@ CASES = [
         r"navigation\.json is not valid JSON",
     ),
     Case("navigation-empty", "autotraces-eval", _eval_dataset(raw=""), r"navigation\.json is empty"),
+    Case(
+        "episode-sources-not-json",
+        "autotraces-eval",
+        _eval_dataset(sources='{"episode_index": 0, "recording": "a"}\n{"episode_index": 1,\n'),
+        r"episode_sources\.jsonl, line 2: not JSON",
+    ),
+    Case(
+        "episode-sources-no-index",
+        "autotraces-eval",
+        _eval_dataset(sources='{"recording": "a"}\n'),
+        r"episode_sources\.jsonl, line 1: not an object with a whole `episode_index`",
+    ),
     Case(
         "navigation-a-list",
         "autotraces-eval",

@@ -23,7 +23,7 @@ import numpy as np
 from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
 from ..backbones.world_vision import visible_column_angles
-from ..dataset_contract import EPISODE_SOURCES, IMAGE_SHAPE
+from ..dataset_contract import EPISODE_SOURCES, IMAGE_SHAPE, read_episode_sources
 from ..eval.configuration_eval import DatasetRef
 from ..eval.metrics import EvalError
 from ..eval.predictors import HorizonPrediction, Predictor
@@ -105,10 +105,10 @@ def frame_steps(root: str, repo_id: str) -> dict[int, FrameStep]:
     dataset = LeRobotDataset(repo_id, root=root)
     columns = ["index", "episode_index", "frame_index"]
     table = dataset.hf_dataset.select_columns(columns).with_format("numpy")[:]
-    sources_path = Path(root) / EPISODE_SOURCES
-    if not sources_path.is_file():
+    entries = read_episode_sources(root)
+    if entries is None:
         raise EvalError(f"{root} has no {EPISODE_SOURCES}: it names no recording to simulate again.")
-    sources = {int(s["episode_index"]): s for s in map(json.loads, sources_path.read_text().splitlines())}
+    sources = {s["episode_index"]: s for s in entries}
     clocks: dict[str, tuple[float, float]] = {}  # per recording: ROS time of step 0, steps per second
     steps = {}
     for index, episode_index, frame in zip(*(table[c] for c in columns), strict=True):

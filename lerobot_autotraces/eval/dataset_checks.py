@@ -1,13 +1,18 @@
 """What autotraces-eval checks of a test dataset before predicting: state layout, history length,
 finite values, how far the goal lies, and which recording each episode came from."""
 
-import json
 from pathlib import Path
 
 import numpy as np
 from lerobot.datasets import LeRobotDataset, LeRobotDatasetMetadata
 
-from ..dataset_contract import ACTION_KEY, EPISODE_SOURCES, NAVIGATION_METADATA, STATE_KEY
+from ..dataset_contract import (
+    ACTION_KEY,
+    EPISODE_SOURCES,
+    NAVIGATION_METADATA,
+    STATE_KEY,
+    read_episode_sources,
+)
 from .metrics import EvalError
 
 
@@ -126,14 +131,11 @@ def recording_clusters(root: str | Path, episodes: np.ndarray) -> tuple[dict[int
     recording are correlated, so they are resampled together. Without that file each episode is its own
     cluster, which is honest only if episodes are independent: the note says so in metrics.json.
     """
-    path = Path(root) / EPISODE_SOURCES
-    sources: dict[int, str] = {}
-    if path.is_file():
-        for line in path.read_text().splitlines():
-            if line.strip():
-                entry = json.loads(line)
-                if entry.get("recording") is not None:
-                    sources[int(entry["episode_index"])] = str(entry["recording"])
+    sources = {
+        e["episode_index"]: str(e["recording"])
+        for e in read_episode_sources(root) or []
+        if e.get("recording") is not None
+    }
     wanted = sorted({int(e) for e in np.asarray(episodes).tolist()})
     missing = [e for e in wanted if e not in sources]
     if not missing:

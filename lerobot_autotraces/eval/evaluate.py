@@ -33,6 +33,7 @@ from ..dataset_contract import (
     ACTION_KEY,
     NAVIGATION_METADATA,
     STATE_KEY,
+    EpisodeSourcesError,
     NavigationMetadataError,
     read_navigation_metadata,
 )
@@ -381,7 +382,7 @@ def _log_closed_loop(result: dict) -> None:
 
 
 # Bad input met after the options are parsed: a dataset's navigation.json, a checkpoint's files.
-BAD_INPUT = (EvalError, NavigationMetadataError, CheckpointError)
+BAD_INPUT = (EvalError, NavigationMetadataError, EpisodeSourcesError, CheckpointError)
 
 
 @command("autotraces-eval", bad_input=BAD_INPUT)
