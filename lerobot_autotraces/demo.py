@@ -22,6 +22,7 @@ from .suites.benchmark import run_benchmark
 from .suites.claims import ClaimSpec
 from .suites.closed_loop_suite import ClosedLoopSpec
 from .suites.configuration_suite import BenchmarkConfig, MethodSpec
+from .utils.compute_kernels import describe_kernels
 from .world.configuration_synthetic import SyntheticDataSpec
 
 logger = logging.getLogger(__name__)
@@ -287,6 +288,8 @@ def write_report(
         "",
         "These are short CPU runs on a synthetic world: they show the pipeline end to end and how the "
         "methods compare at this budget, not the paper's results on SCAND.",
+        "",
+        describe_kernels(summary["compute_kernels"]),
         "",
     ]
     if cfg.quick:

@@ -60,6 +60,8 @@ def test_quick_demo_writes_a_report_with_every_method_and_test_set(tmp_path):
     assert (tmp_path / "data" / "scenes" / "val" / "meta" / "info.json").is_file()
     # Every claim is a paired verdict, never a bare comparison of means.
     assert "beats `constant_velocity` on L2: **" in text and "recordings)" in text
+    # It names the CPU kernels and threads that rounded its numbers: a rerun elsewhere needs the same.
+    assert "CPU kernels on " in text and "round differently" in text
     saved = json.loads((tmp_path / "report.json").read_text())
     results = saved["results"]
     assert [r["policy"] for r in results["held_out_scene"]][0] == "autotraces-point"

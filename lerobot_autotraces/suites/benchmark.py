@@ -35,6 +35,7 @@ from ..eval.configuration_eval import DatasetRef
 from ..eval.plots import plot_cases, plot_l2_against_horizon, plot_learning_curves
 from ..eval.predictors import PolicyPredictor, Predictor
 from ..eval.report import write_tables
+from ..utils.compute_kernels import compute_kernels
 from ..utils.jsonl_log import write_atomic
 from ..world.synthetic_data import prepare_synthetic_data
 from .claims import check_claim, claims_table
@@ -195,6 +196,7 @@ def run_benchmark(cfg: BenchmarkConfig) -> dict[str, list[dict]]:
         closed = run_closed_loop(cfg.closed_loop, trained, closed_loop_root(cfg), cfg, families, clock)
         summary["closed_loop"] = closed
     summary["wall_clock"] = clock.write_report(cfg.name)
+    summary["compute_kernels"] = compute_kernels()
     write_atomic(Path(cfg.output_dir) / "benchmark.json", json.dumps(summary, indent=2))
     return results
 

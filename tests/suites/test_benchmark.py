@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 
 import pytest
+import torch
 
 from lerobot_autotraces.suites.benchmark import run_benchmark
 from lerobot_autotraces.suites.claims import ClaimSpec
@@ -120,6 +121,10 @@ def test_suite_trains_evaluates_combines_and_resumes(sample_dataset_root, tmp_pa
     assert {"closed loop corridor act", "closed loop office straight_to_goal"} <= set(phases)
     assert phases["train act"]["seconds"] > 0 and phases["train act"]["finished"]
     assert "| train act |" in (tmp_path / "wall_clock.md").read_text()
+    # The kernels and threads that rounded these numbers, so a rerun elsewhere knows what to match.
+    kernels = summary["compute_kernels"]
+    assert kernels["cpu_capability"] == torch.backends.cpu.get_cpu_capability()
+    assert kernels["threads"] == torch.get_num_threads() and kernels["torch"] == torch.__version__
     again = run_benchmark(cfg)
     assert weights.stat().st_mtime_ns == trained_at and metrics_file.stat().st_mtime_ns == evaluated_at
     assert again["sample"] == rows
