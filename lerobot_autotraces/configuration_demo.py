@@ -16,3 +16,6 @@ class DemoConfig:
     seed: int = 0
     # Samples evaluated per test set, spread over it (default: the scale's, 24; quick: 8).
     max_samples: int | None = None
+    # Compute with AVX2 kernels on 2 threads (PyTorch, MKL, oneDNN): any x86-64 machine with AVX2 then gives
+    # README's numbers exactly; false: the machine's own kernels and threads (numbers within seeds' spread).
+    portable_kernels: bool = True

@@ -22,7 +22,7 @@ from .suites.benchmark import run_benchmark
 from .suites.claims import ClaimSpec
 from .suites.closed_loop_suite import ClosedLoopSpec
 from .suites.configuration_suite import BenchmarkConfig, MethodSpec
-from .utils.compute_kernels import describe_kernels
+from .utils.compute_kernels import describe_kernels, restart_with_portable_kernels
 from .world.configuration_synthetic import SyntheticDataSpec
 
 logger = logging.getLogger(__name__)
@@ -57,9 +57,9 @@ class DemoScale:
     closed_loop_trained_episodes: int
 
 
-# Meant for 20 minutes on 2 cores; measured at 62.5 min on a machine 2x slower than a quiet one, half of it
-# the `text` baseline (history and answers written as digits): its 40 steps took 6.7 min against 11.4 min
-# for stage 1 + stage 2, its evaluation 25.5 min (BENCHMARKS.md, "Demo stages"). The world, its splits and the
+# Meant for 20 minutes on 2 cores; measured at 24 min on this project's 2-core machine, 44 % of it the
+# `text` baseline (history and answers written as digits): its 40 steps took 3.3 min against 5.0 min for
+# stage 1 + stage 2, its evaluation 7.2 min (BENCHMARKS.md, "Demo stages"). The world, its splits and the
 # budget are those of configs/benchmark/demo_validation.yaml, where the stage-2 recipe was chosen, with the
 # random vision tower (`smollm2-scratch`) that recipe was chosen and measured with; the world-pretrained one
 # is compared with it on validation first (configs/benchmark/perception_validation.yaml). The input
@@ -335,6 +335,8 @@ def write_report(
 
 @command("autotraces-demo", bad_input=(ValueError,))
 def main(cfg: DemoConfig) -> None:
+    if cfg.portable_kernels:  # README's numbers on any x86-64 machine with AVX2
+        restart_with_portable_kernels()
     run(cfg)
 
 

@@ -1,7 +1,8 @@
 #!/bin/bash
 # The demo's `point` (stage 1 + stage 2) and ACT trained again with other lerobot-train seeds on the data of a
 # finished demo run (default /tmp/demo_run), each evaluated on both test sets as the demo evaluates them:
-# how far its numbers move when only the training's random state (or a machine's rounding) changes.
+# how far its numbers move when only the training's random state (or a machine's rounding) changes. It runs
+# with the machine's own kernels and threads (the demo's default pins AVX2 kernels on 2 threads: README).
 # Usage, from the repository root: bash docs/results/demo_seeds/run.sh [DEMO_DIR] [SEEDS...]
 set -euo pipefail
 . .venv/bin/activate
