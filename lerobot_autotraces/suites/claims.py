@@ -44,6 +44,11 @@ def check_claims(claims: list[ClaimSpec], evaluated: list[str]) -> None:
             )
 
 
+def paired_verdict(difference: dict[str, Any]) -> str:
+    """A paired difference (`PairedDifference.to_dict()`) read as a claim that the first method is better."""
+    return "holds" if difference["beats"] else "does not hold" if difference["loses"] else "within noise"
+
+
 def check_claim(claim: ClaimSpec, eval_dir: Path) -> dict[str, Any]:
     """Per horizon: the paired difference better - worse, its interval and the verdict."""
     differences = compare_predictions(
@@ -54,8 +59,7 @@ def check_claim(claim: ClaimSpec, eval_dir: Path) -> dict[str, Any]:
         d = metrics.get(claim.metric)
         if d is None:
             continue
-        verdict = "holds" if d["beats"] else "does not hold" if d["loses"] else "within noise"
-        horizons[h] = {**d, "claim": verdict}
+        horizons[h] = {**d, "claim": paired_verdict(d)}
     return {
         "better": claim.better,
         "worse": claim.worse,

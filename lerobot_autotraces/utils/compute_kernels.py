@@ -9,17 +9,6 @@ import sys
 
 import torch
 
-# The environment variables that choose those instructions and threads.
-KERNEL_VARIABLES = (
-    "ATEN_CPU_CAPABILITY",
-    "MKL_ENABLE_INSTRUCTIONS",
-    "MKL_CBWR",
-    "ONEDNN_MAX_CPU_ISA",
-    "OMP_NUM_THREADS",
-    "MKL_NUM_THREADS",
-)
-
-
 # What every x86-64 machine with AVX2 computes alike: PyTorch's, MKL's and oneDNN's AVX2 kernels on two
 # threads (README, "The demo": this pinning gave one machine with AVX-512 the numbers of one without it).
 PORTABLE_KERNELS = {
@@ -29,6 +18,8 @@ PORTABLE_KERNELS = {
     "OMP_NUM_THREADS": "2",
 }
 X86_64 = ("x86_64", "AMD64")
+# The environment variables that choose those instructions and threads: these and two more of MKL's.
+KERNEL_VARIABLES = (*PORTABLE_KERNELS, "MKL_CBWR", "MKL_NUM_THREADS")
 
 logger = logging.getLogger(__name__)
 

@@ -8,15 +8,27 @@ import statistics
 import sys
 from pathlib import Path
 
+from lerobot_autotraces.eval.metrics import compare_predictions
+from lerobot_autotraces.suites.claims import paired_verdict
+
 demo = Path(sys.argv[1] if len(sys.argv) > 1 else "/tmp/demo_run")
 seeds_dir = Path(sys.argv[2] if len(sys.argv) > 2 else "outputs/demo_seeds")
+DEMO_NAMES = {"point": "autotraces-point", "act": "act"}
+
+
+def eval_dir(method: str, seed: int, test: str) -> Path:
+    """Where `method` trained with `seed` was evaluated on `test` (seed 1000: in the demo's own folder)."""
+    if seed == 1000:
+        return demo / "eval" / test / DEMO_NAMES[method]
+    return seeds_dir / "eval" / f"{method}-{seed}" / test
+
+
+trained_seeds = sorted({1000, *(int(f.name.rsplit("-", 1)[1]) for f in seeds_dir.glob("eval/*-*"))})
 rows = []
-for method, demo_name in (("point", "autotraces-point"), ("act", "act")):
+for method in DEMO_NAMES:
     for test in ("held_out_split", "held_out_scene"):
-        runs = {1000: demo / "eval" / test / demo_name / "metrics.csv"}
-        for folder in sorted(seeds_dir.glob(f"eval/{method}-*")):
-            runs[int(folder.name.rsplit("-", 1)[1])] = folder / test / "metrics.csv"
-        runs = {seed: path for seed, path in sorted(runs.items()) if path.is_file()}
+        runs = {seed: eval_dir(method, seed, test) / "metrics.csv" for seed in trained_seeds}
+        runs = {seed: path for seed, path in runs.items() if path.is_file()}
         for horizon in ("5", "8", "10"):
             values = {}
             for seed, path in runs.items():
@@ -44,8 +56,6 @@ out.write_text("\n".join(lines) + "\n")
 print(out.read_text())
 
 # Paired verdicts of each seed's `point` against constant velocity (the demo's) and that seed's ACT.
-from lerobot_autotraces.eval.metrics import compare_predictions  # noqa: E402
-
 lines = [
     "",
     "Paired differences (`point` minus the other, L2 at T = 5 / 8 / 10, 95 % bootstrap interval over",
@@ -56,12 +66,7 @@ lines = [
 ]
 for seed in seeds:
     for test in ("held_out_split", "held_out_scene"):
-        point = (
-            demo / "eval" / test / "autotraces-point"
-            if seed == 1000
-            else seeds_dir / "eval" / f"point-{seed}" / test
-        )
-        act = demo / "eval" / test / "act" if seed == 1000 else seeds_dir / "eval" / f"act-{seed}" / test
+        point, act = eval_dir("point", seed, test), eval_dir("act", seed, test)
         for label, other in (("constant velocity", demo / "eval" / test / "constant_velocity"), ("ACT", act)):
             if not ((point / "predictions.npz").is_file() and (other / "predictions.npz").is_file()):
                 continue
@@ -70,8 +75,7 @@ for seed in seeds:
             for horizon in ("5", "8", "10"):
                 d = paired[horizon]["L2"]
                 low, high = d["difference_ci"]
-                verdict = "holds" if d["beats"] else "does not hold" if d["loses"] else "within noise"
-                cells.append(f"{d['difference']:+.2f} [{low:+.2f}, {high:+.2f}] {verdict}")
+                cells.append(f"{d['difference']:+.2f} [{low:+.2f}, {high:+.2f}] {paired_verdict(d)}")
             lines.append(f"| {seed} | {test} | {label} | " + " | ".join(cells) + " |")
 with open(out, "a") as f:
     f.write("\n".join(lines) + "\n")
